@@ -197,7 +197,8 @@ class _Builder:
                 extra.append((ROCKER_MASS_KG, corner.point(corner.axle.hardpoints.array("rocker_pivot"))))
         m_extra = sum(m for m, _ in extra)
         mass = c.sprung_mass_kg - m_extra
-        moment = c.sprung_mass_kg * self.chassis_pos - sum(m * p for m, p in extra)
+        cg = self.chassis_pos + np.array([0.0, c.cg_left_of_centre_m, 0.0])
+        moment = c.sprung_mass_kg * cg - sum(m * p for m, p in extra)
         com = moment / mass - self.chassis_pos
         _sub(chassis, "inertial", pos=_fmt(com), mass=_fmt(mass), diaginertia=_fmt(c.inertia_kg_m2))
 

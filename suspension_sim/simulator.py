@@ -14,7 +14,8 @@ MuJoCo's arrays in place and writes the applied forces, then ``mj_step2``. The k
   standstill), the Magic Formula combined-slip forces at the ISO inclination angle
   ``gamma = asin(a . n)`` (a the left-pointing spin axis: positive when the top leans right), a low-speed slip-velocity damping that fades
   out above ``low_speed_m_per_s``, and rolling resistance ``-f_r Fz R0`` about the axle;
-* per corner, the coil-over force ``max(0, k (L0 - L)) + bump stop + damper table(-dL/dt)`` on
+* per corner, the coil-over force ``max(0, k (L0 - L)) + bump stop + damper table(v) + F_gas
+  + F_f tanh(v / v_s)`` (v = -dL/dt, the compression speed; gas preload and smoothed-Coulomb seal friction) on
   the tendon actuator, and the anti-roll bar torque ``-k_arb (theta_l - theta_r)`` on the lower arms;
 * aerodynamic drag and lift at the centre of pressure; brake torque as joint dry friction
   (``dof_frictionloss``), so a braked car stands still; drive torque on the wheel motors, cut
@@ -48,7 +49,7 @@ TIRE_COLUMNS = ("fz_N", "fx_N", "fy_N", "mz_Nm", "kappa", "alpha_rad", "contact_
 
 # Columns of the per-corner constant parameter table passed to the kernel.
 (C_KZ, C_CZ, C_R0, C_SIGX, C_SIGY, C_VLOW, C_CLOWX, C_CLOWY, C_FR, C_K, C_L0, C_LBS, C_KBS, C_ARB,
- C_BRAKE_SHARE, C_DRIVE_SHARE, C_WMAX, C_NCOLS) = range(18)
+ C_BRAKE_SHARE, C_DRIVE_SHARE, C_WMAX, C_DFRIC, C_DVS, C_DGAS, C_NCOLS) = range(21)
 # Columns of the vehicle-level parameter row.
 (V_HALF_RHO_CDA, V_HALF_RHO_CLA, V_CP_X, V_CP_Z, V_DT, V_NCOLS) = range(6)
 # Rows of the integer index table (one column per corner).
@@ -179,7 +180,10 @@ def _step_kernel(xpos, xmat, cvel, subtree_com, qpos, ten_length, ten_velocity, 
             force = 0.0
         if length < cpar[i, C_LBS]:
             force += cpar[i, C_KBS] * (cpar[i, C_LBS] - length)
-        force += _damper(dampers, i, -ten_velocity[t])
+        vc = -ten_velocity[t]
+        force += _damper(dampers, i, vc)
+        if cpar[i, C_DGAS] != 0.0 or cpar[i, C_DFRIC] != 0.0:  # gas preload and smoothed Coulomb seal friction
+            force += cpar[i, C_DGAS] + cpar[i, C_DFRIC] * np.tanh(vc / cpar[i, C_DVS])
         ctrl[idx[X_COIL_ACT, i]] = force
         # Brakes and drive.
         frictionloss[idx[X_WHEEL_DOF, i]] = controls[2] * cpar[i, C_BRAKE_SHARE]
@@ -339,6 +343,9 @@ class Simulator:
             cpar[i, C_BRAKE_SHARE] = bias / 2.0
             cpar[i, C_WMAX] = v.drivetrain.max_wheel_speed_rad_per_s
             dampers.append(a.damper.table())
+            cpar[i, C_DFRIC] = a.damper.friction_N
+            cpar[i, C_DVS] = a.damper.friction_velocity_m_per_s
+            cpar[i, C_DGAS] = a.damper.gas_force_N
         width = max(len(t) for t in dampers)
         self._dampers = np.full((4, 2, width), np.nan)
         for i, t in enumerate(dampers):

@@ -64,6 +64,26 @@ class Chassis:
     wheelbase_m: float
     body_width_m: float  # overall width w (ISO 3888-2 cone lanes are sized from it)
     body_length_m: float
+    cg_left_of_centre_m: float = 0.0  # lateral offset of the sprung CG (an as-built instance's payload; 0 as drawn)
+
+
+@dataclass(frozen=True)
+class Loading:
+    """Where a car's payload sits and how much it may carry (vehicle frame: x forward of the front axle, y left, z up).
+
+    The chassis' sprung mass is the car in running order (EU convention): ``nominal_driver_kg`` on
+    seat 0 and ``nominal_fuel_kg`` in the tank. An as-built instance (:mod:`suspension_sim.variation`)
+    adds occupants, luggage and fuel as point masses at these positions, up to ``gross_vehicle_mass_kg``.
+    """
+
+    seat_positions_m: tuple[Vec3, ...]  # occupant CG per seat; seat 0 is the driver's
+    boot_position_m: Vec3  # CG of the luggage
+    max_luggage_kg: float
+    fuel_tank_position_m: Vec3
+    fuel_capacity_kg: float
+    gross_vehicle_mass_kg: float  # technically permissible maximum laden mass
+    nominal_driver_kg: float = 75.0  # driver in the sprung mass (EU mass in running order)
+    nominal_fuel_kg: float = 0.0  # fuel in the sprung mass
 
 
 @dataclass(frozen=True)
@@ -99,23 +119,29 @@ class Hardpoints:
 
 @dataclass(frozen=True)
 class Damper:
-    """Nonlinear damper: piecewise-linear force-velocity tables, separate bump and rebound.
+    """Nonlinear damper: piecewise-linear force-velocity tables, separate bump and rebound, plus seal
+    friction and gas force.
 
     Velocities are the damper's compression (bump) or extension (rebound) speed, >= 0, starting
     at 0; forces are the resisting force magnitudes. Beyond the last point the last slope holds.
+    Seal friction is a smoothed Coulomb force ``F_f tanh(v / v_s)`` against the motion; the gas
+    force is the constant preload ``p A_rod`` pushing the ends apart. Both are 0 as drawn.
     """
 
     bump_velocity_m_per_s: tuple[float, ...]
     bump_force_N: tuple[float, ...]
     rebound_velocity_m_per_s: tuple[float, ...]
     rebound_force_N: tuple[float, ...]
+    friction_N: float = 0.0
+    friction_velocity_m_per_s: float = 0.01  # v_s of the tanh
+    gas_force_N: float = 0.0
 
     def force(self, compression_velocity_m_per_s: np.ndarray | float) -> np.ndarray:
         """Damper force along the coil-over, positive when it pushes the ends apart (in bump)."""
         v = np.asarray(compression_velocity_m_per_s, dtype=float)
         bump = _extrapolated_interp(v, self.bump_velocity_m_per_s, self.bump_force_N)
         rebound = _extrapolated_interp(-v, self.rebound_velocity_m_per_s, self.rebound_force_N)
-        return np.where(v >= 0.0, bump, -rebound)
+        return np.where(v >= 0.0, bump, -rebound) + self.gas_force_N + self.friction_N * np.tanh(v / self.friction_velocity_m_per_s)
 
     def table(self) -> np.ndarray:
         """Signed (velocity, force) table over rebound and bump, for the compiled kernel."""
@@ -201,6 +227,7 @@ class Vehicle:
     drivetrain: Drivetrain
     brakes: Brakes
     aero: Aero
+    loading: Loading | None = None  # None: the car carries no payload variation (a user file without a [loading] table)
     source: str = field(default="", compare=False)
 
     @property
@@ -227,7 +254,7 @@ class Vehicle:
 # Loading and validation
 # ---------------------------------------------------------------------------------------------
 
-_TABLE_TYPES = {Chassis, Hardpoints, Damper, Steering, Drivetrain, Brakes, Aero}
+_TABLE_TYPES = {Chassis, Hardpoints, Damper, Steering, Drivetrain, Brakes, Aero, Loading}
 
 
 # --- names and paths: load_vehicle, resolve_vehicle_path, vehicle_names, the in-process registrations ---
@@ -321,8 +348,9 @@ def vehicle_from_dict(raw: dict[str, Any], source: str = "<dict>", base_dir: str
                 continue
             raise VehicleFileError(f"{source}: {f.name}: missing")
         hint = top_hints[f.name]
-        if hint in _TABLE_TYPES:
-            values[f.name] = _build_table(hint, _require_table(data, f.name, source, ""), source, f.name)
+        table_type = next((a for a in (hint, *get_args(hint)) if a in _TABLE_TYPES), None)
+        if table_type is not None:
+            values[f.name] = _build_table(table_type, _require_table(data, f.name, source, ""), source, f.name)
         else:
             values[f.name] = _coerce(data[f.name], hint, source, f.name)
     unknown = set(data) - {f.name for f in fields(Vehicle)}
@@ -460,6 +488,24 @@ def validate_vehicle(v: Vehicle) -> None:
     fail.non_negative("aero.drag_coefficient", v.aero.drag_coefficient)
     fail.positive("aero.frontal_area_m2", v.aero.frontal_area_m2)
     fail.positive("aero.air_density_kg_per_m3", v.aero.air_density_kg_per_m3)
+    if abs(c.cg_left_of_centre_m) >= c.body_width_m / 2.0:
+        fail("chassis.cg_left_of_centre_m", f"must lie within the body (|y| < {c.body_width_m / 2.0}), got {c.cg_left_of_centre_m}")
+    if v.loading is not None:
+        _validate_loading(fail, v, v.loading)
+
+
+def _validate_loading(fail: "_Failer", v: Vehicle, ld: Loading) -> None:
+    if not ld.seat_positions_m:
+        fail("loading.seat_positions_m", "needs at least the driver's seat")
+    for key in ("fuel_capacity_kg", "gross_vehicle_mass_kg", "nominal_driver_kg"):
+        fail.positive(f"loading.{key}", getattr(ld, key))
+    fail.non_negative("loading.max_luggage_kg", ld.max_luggage_kg)
+    if not 0.0 <= ld.nominal_fuel_kg <= ld.fuel_capacity_kg:
+        fail("loading.nominal_fuel_kg", f"must lie in [0, fuel_capacity_kg = {ld.fuel_capacity_kg}], got {ld.nominal_fuel_kg}")
+    if ld.nominal_driver_kg + ld.nominal_fuel_kg >= v.chassis.sprung_mass_kg:
+        fail("loading.nominal_driver_kg", "driver and fuel must be part of chassis.sprung_mass_kg")
+    if v.total_mass_kg > ld.gross_vehicle_mass_kg + 1e-9:
+        fail("loading.gross_vehicle_mass_kg", f"{ld.gross_vehicle_mass_kg} kg is below the car's mass in running order {v.total_mass_kg:.1f} kg")
 
 
 def _validate_axle(fail: "_Failer", name: str, a: Axle) -> None:
@@ -469,6 +515,9 @@ def _validate_axle(fail: "_Failer", name: str, a: Axle) -> None:
         fail.positive(f"{name}.{key}", getattr(a, key))
     fail.non_negative(f"{name}.bump_stop_gap_m", a.bump_stop_gap_m)
     fail.non_negative(f"{name}.anti_roll_bar_Nm_per_rad", a.anti_roll_bar_Nm_per_rad)
+    fail.non_negative(f"{name}.damper.friction_N", a.damper.friction_N)
+    fail.positive(f"{name}.damper.friction_velocity_m_per_s", a.damper.friction_velocity_m_per_s)
+    fail.non_negative(f"{name}.damper.gas_force_N", a.damper.gas_force_N)
     fail.inertia(f"{name}.unsprung_inertia_kg_m2", a.unsprung_inertia_kg_m2)
     m_wheel = a.unsprung_mass_kg * LINK_MASS_SHARE["wheel"]
     gyration = math.sqrt(a.unsprung_inertia_kg_m2[1] / m_wheel)
