@@ -27,6 +27,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import zlib
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -38,8 +39,10 @@ from suspension_sim.channels import measurands, truth
 from suspension_sim.mjcf import CORNERS
 from suspension_sim.rawrun import RawRun
 from suspension_sim.simulator import (
+    T_FY,
     T_FZ,
 )
+from suspension_sim.variation import load_cell_reading_N
 from suspension_sim.vehicle import GRAVITY_M_PER_S2, Vehicle
 
 NOISE_STREAM = 0x5E45  # separates the sensor-noise stream from other uses of the run seed
@@ -214,8 +217,11 @@ def anti_alias(rate_hz: float, config: SensorConfig) -> tuple[np.ndarray, dict[s
     return sos, info
 
 
-def sample(raw: RawRun, vehicle: Vehicle, config: SensorConfig = SensorConfig()) -> SampledRun:
-    """Filter, decimate and corrupt one raw 1 kHz run into the output-rate columns (module docstring)."""
+def sample(raw: RawRun, vehicle: Vehicle, config: SensorConfig = SensorConfig(), instance_truth: Mapping[str, Any] | None = None) -> SampledRun:
+    """Filter, decimate and corrupt one raw 1 kHz run into the output-rate columns (module docstring).
+
+    ``instance_truth`` (an as-built instance's truth, :mod:`suspension_sim.variation`) adds each strut load
+    cell's error (:func:`~suspension_sim.variation.load_cell_reading_N`) to the measured strut force before noise."""
     time = np.asarray(raw.time_s, dtype=float)
     if time.ndim != 1 or len(time) < 2:
         raise ValueError(f"run {raw.scenario_name}/{raw.vehicle_name}/{raw.seed}: time_s: needs >= 2 samples")
@@ -231,11 +237,15 @@ def sample(raw: RawRun, vehicle: Vehicle, config: SensorConfig = SensorConfig())
     # One channel at a time: memory stays at a few copies of one channel, even for long runs.
     by_name = {n: sosfiltfilt(sos, np.asarray(x, dtype=float))[::step] for n, x in {**meas, **tru}.items()}
     out: dict[str, np.ndarray] = {TIME_KEY: time[::step].copy()}
+    truth_values = instance_truth or {}
     for name in meas:
-        clean = by_name[name]
+        clean = reading = by_name[name]
+        if name.endswith("_strut_force_N") and f"{name[:2]}_load_cell_gain" in truth_values:
+            lateral = sosfiltfilt(sos, raw.tires[:, CORNERS.index(name[:2]), T_FY].astype(float))[::step]
+            reading = load_cell_reading_N(clean, lateral, out[TIME_KEY], truth_values, name[:2])
         spec = config.noise.for_column(name)
         rng = np.random.default_rng([NOISE_STREAM, int(raw.seed), zlib.crc32(name.encode())])
-        out[name] = spec.apply(clean, rate, rng)
+        out[name] = spec.apply(reading, rate, rng)
         out[clean_name(name)] = clean
     for i, c in enumerate(CORNERS):
         out[f"{c}_fz_sampled_N"] = raw.tires[::step, i, T_FZ].astype(float)

@@ -39,6 +39,7 @@ from suspension_sim.vehicle import Vehicle
 
 ROLLOVER_TILT_RAD = math.radians(60.0)
 SETTLE_S = 2.0
+SETTLE_TRIES = 5  # settles of SETTLE_S until the loads carry the weight within a fifth of the tolerance
 STATIC_LOAD_TOLERANCE = 0.01  # |sum of the static tire loads - m g| / (m g)
 SPIN_SLIP_RAD = math.radians(30.0)  # body slip beyond which a run counts as spun
 SPIN_MIN_SPEED_M_PER_S = 5.0  # body slip is only meaningful while the car moves
@@ -60,12 +61,15 @@ def _road(spec: RoadSpec) -> Road:
 def static_wheel_loads_N(vehicle: Vehicle, model: mujoco.MjModel) -> np.ndarray:
     """Tire loads (fl, fr, rl, rr) of the car standing braked on a flat road after ``SETTLE_S``."""
     sim = Simulator(vehicle, RoadSpec(iso_class=None), model)
-    sim.settle(SETTLE_S)
-    fz = sim.tire_state[:, T_FZ].copy()
+    weight = sim.total_mass_kg * abs(float(sim.model.opt.gravity[2]))
+    for _ in range(SETTLE_TRIES):  # a heavily laden instance drops far from the design height and settles slower
+        sim.settle(SETTLE_S)
+        fz = sim.tire_state[:, T_FZ].copy()
+        if raised_warnings(sim.data) or not np.isfinite(fz).all() or abs(fz.sum() - weight) <= 0.2 * STATIC_LOAD_TOLERANCE * weight:
+            break
     warnings = raised_warnings(sim.data)
     if warnings:
         raise DivergedRunError(f"settle: MuJoCo warnings {_describe(warnings)}")
-    weight = sim.total_mass_kg * abs(float(sim.model.opt.gravity[2]))
     if not (np.isfinite(fz).all() and abs(fz.sum() - weight) <= STATIC_LOAD_TOLERANCE * weight):
         raise DivergedRunError(f"settle: static wheel loads sum to {fz.sum():.1f} N, the weight is {weight:.1f} N "
                                f"(tolerance {100 * STATIC_LOAD_TOLERANCE:g} %)")
