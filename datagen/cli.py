@@ -14,6 +14,7 @@ from rich.console import Console
 from rich.table import Table
 
 from datagen.choices import OneOf, add_version_option, fail, option
+from suspension_sim.variation import LEVELS
 from suspension_sim.vehicle import VehicleFileError, load_vehicle, vehicle_names
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, help="MuJoCo full-vehicle simulator with ground-truth wheel loads.")
@@ -32,6 +33,8 @@ def _groups() -> list[str]:
 _AS_GENERATE = "{kind}: unknown '{value}'; valid: {valid}"  # the wording of datagen.generate's own checks
 GROUP = OneOf("group", _groups, shown=("normal", "emergency", "fs", "all"), message=_AS_GENERATE)  # shown: registry.GROUPS (tested)
 EXECUTOR = OneOf("executor", ("process", "ray"), message=_AS_GENERATE)  # datagen.generate.EXECUTORS (tested)
+VARIATION = OneOf("variation", LEVELS, message=_AS_GENERATE)
+VARIATION_HELP = "As-built vehicle instance per run: none (the nominal car), production (load state and tolerances) or worn."
 
 
 add_version_option(app, "suspension-sim")
@@ -109,14 +112,27 @@ def trim(vehicle: str = typer.Argument(..., help=f"{VEHICLE_HELP}."),
 @app.command()
 def validate(vehicle: str = typer.Argument("all", help=f"{VEHICLE_HELP}, comma list, or 'all'."),
              as_json: bool = typer.Option(False, "--json", help="JSON: one object per vehicle with its checks."),
-             pinocchio: bool = typer.Option(False, "--pinocchio", help="Add per-corner kinematics, Pinocchio and SLLM cross-checks.")) -> None:
-    """Static loads, loop closure at rest and on a rough road, and wheel rates, per vehicle."""
+             pinocchio: bool = typer.Option(False, "--pinocchio", help="Add per-corner kinematics, Pinocchio and SLLM cross-checks."),
+             variation: str = option("none", "--variation", names=VARIATION, help="Check an as-built instance of each vehicle "
+                                     "(drawn as a run of --scenario with --seed draws it) instead of the nominal car."),
+             seed: int = typer.Option(0, "--seed", help="Run seed of the instance (with --variation)."),
+             scenario: str = typer.Option("fishhook", "--scenario", help="Scenario of the run whose instance is checked (with --variation).")) -> None:
+    """Static loads, loop closure at rest and on a rough road, and wheel rates, per vehicle (or per as-built instance)."""
     from suspension_sim.validate import pinocchio_checks, validate_vehicle_model
+    from suspension_sim.variation import VariationError, instance_for_run
 
     results = []
     chosen = _vehicles(vehicle)
-    for v in chosen:  # a vehicle without a committed MJCF gets one in the cache (Simulator)
-        checks = validate_vehicle_model(v) + (pinocchio_checks(v) if pinocchio else [])
+    if seed < 0:
+        fail(f"seed: must be >= 0, got {seed}")
+    for nominal in chosen:  # a vehicle without a committed MJCF gets one in the cache (Simulator); an instance is built in memory
+        try:
+            instance = instance_for_run(nominal, variation, scenario, seed)
+        except VariationError as exc:
+            fail(str(exc))
+            raise
+        v = instance.vehicle
+        checks = validate_vehicle_model(v, in_memory=variation != "none") + (pinocchio_checks(v) if pinocchio else [])
         results.append({"vehicle": v.name, "checks": [c.to_dict() for c in checks], "passed": all(c.passed for c in checks)})
         if not as_json:
             table = Table("check", "value", "limit", "unit", "result", title=v.name)
@@ -229,6 +245,7 @@ def generate(group: str = option(..., "--group", names=GROUP, help="Scenario gro
              executor: str = option("process", "--executor", names=EXECUTOR, help="Local processes or Ray."),
              ray_address: str = typer.Option(None, "--ray-address", help="Ray cluster address (default: start a local Ray)."),
              duration: float = typer.Option(None, "--duration", help="Override every run's duration (s)."),
+             variation: str = option("production", "--variation", names=VARIATION, help=VARIATION_HELP),
              as_json: bool = typer.Option(False, "--json", help="Print the result (counts, throughput, every run's manifest entry) "
                                           "as JSON on stdout; progress and failures go to stderr.")) -> None:
     """Simulate runs into hive-partitioned Parquet files plus _manifest.json and a data card _DATACARD.md; a rerun finishes what is missing."""
@@ -261,7 +278,7 @@ def generate(group: str = option(..., "--group", names=GROUP, help="Scenario gro
 
     try:
         result = run_generation(group, scenario, vehicles, seeds, out, workers, executor, ray_address, duration, progress=update,
-                                on_wait=waiting)
+                                on_wait=waiting, variation=variation)
     except (GenerateError, DatasetError) as exc:
         if bar.live.is_started:
             bar.stop()
@@ -283,6 +300,7 @@ def record(scenario: str = typer.Option(..., "--scenario", help="Scenario name (
            vehicle: str = typer.Option(..., "--vehicle", help=f"{VEHICLE_HELP}."),
            seed: int = typer.Option(0, "--seed", help="Run seed."),
            duration: float = typer.Option(None, "--duration", help="Override the run's duration (s)."),
+           variation: str = option("production", "--variation", names=VARIATION, help=VARIATION_HELP),
            out: str = typer.Option(..., "--out", help="Rerun recording to write (.rrd).")) -> None:
     """Simulate one run and write a Rerun recording: the car in 3D on its road, tire forces, loads, sensors."""
     from pathlib import Path
@@ -291,6 +309,7 @@ def record(scenario: str = typer.Option(..., "--scenario", help="Scenario name (
     from scenarios.runner import simulate
     from suspension_sim.fileio import FileSafetyError, writable_dir
     from suspension_sim.simulator import DivergedRunError
+    from suspension_sim.variation import instance_for_run
 
     try:
         check_recording_support()  # before the simulation: an unusable rerun-sdk fails in a second
@@ -300,11 +319,12 @@ def record(scenario: str = typer.Option(..., "--scenario", help="Scenario name (
     (v,) = _vehicles(vehicle)
     try:
         writable_dir(Path(out).parent, "out")  # before the simulation
-        run = simulate(v, scenario, seed, duration_s=duration)
+        instance = instance_for_run(v, variation, scenario, seed)
+        run = simulate(instance.vehicle, scenario, seed, duration_s=duration)
     except (ValueError, FileSafetyError, DivergedRunError) as exc:
         fail(str(exc))
         raise
-    typer.echo(f"wrote {record_run(out, run, vehicle=v)}")
+    typer.echo(f"wrote {record_run(out, run, vehicle=v, instance=instance)}")
 
 
 def _tire(ref: str) -> tuple:

@@ -1,6 +1,6 @@
 """Data-set generation: plan the runs, execute them on a process pool or Ray, keep the manifest.
 
-A run is a pure function of (vehicle, scenario, seed) -> one Parquet file (:func:`run_task`):
+A run is a pure function of (vehicle, scenario, seed, variation) -> one Parquet file (:func:`run_task`):
 the worker simulates, samples the sensors, writes its own file atomically and returns its
 manifest entry. Executors only schedule runs; the driver process alone writes
 ``<root>/_manifest.json``: every file with its run id, keys, rows, simulated seconds, SHA-256 and
@@ -68,8 +68,10 @@ from datagen.dataset import (
 from datagen.schema import RAW_RATE_HZ
 from datagen.sensors import SensorConfig, sample
 from suspension_sim import fileio
+from suspension_sim.variation import LEVELS, instance_for_run
 from suspension_sim.vehicle import Vehicle, VehicleFileError, is_vehicle_path, load_vehicle, vehicle_names
 
+DEFAULT_VARIATION = "production"  # suspension_sim.variation.LEVELS; "none" drives the nominal vehicle
 MANIFEST = "_manifest.json"
 OLD_MANIFEST = "manifest.json"  # dataset formats 1 and 2
 MANIFEST_FORMAT = 1
@@ -108,6 +110,7 @@ class RunTask:
     config_sha256: str
     vehicle_sha256: str = ""  # of the vehicle's file (vehicle_sha256())
     loaded: Vehicle | None = None  # None: the worker loads the family vehicle of that name
+    variation: str = DEFAULT_VARIATION  # suspension_sim.variation.LEVELS: the as-built instance the run drives
 
     @property
     def run_id(self) -> str:
@@ -146,17 +149,20 @@ def run_task(task: RunTask) -> dict[str, Any]:
     """Simulate one run, write its Parquet file and return its manifest entry (runs in a worker)."""
     from scenarios.runner import simulate, spin_metrics
 
-    vehicle = task.loaded or load_vehicle(task.vehicle)
-    raw = simulate(vehicle, task.scenario, task.seed, duration_s=task.duration_s)  # DivergedRunError: nothing written
-    sampled = sample(raw, vehicle, task.sensors)
+    vehicle = task.loaded or load_vehicle(task.vehicle)  # nominal: what the metadata's vehicle_params and the sensors' calibration know
+    instance = instance_for_run(vehicle, task.variation, task.scenario, task.seed)
+    raw = simulate(instance.vehicle, task.scenario, task.seed, duration_s=task.duration_s)  # DivergedRunError: nothing written
+    sampled = sample(raw, vehicle, task.sensors, instance.truth)
     spin = spin_metrics(raw)
-    meta = {**run_metadata(raw, vehicle, sampled, task.sensors), **spin, "vehicle_sha256": task.vehicle_sha256}
+    meta = {**run_metadata(raw, vehicle, sampled, task.sensors), **spin, "vehicle_sha256": task.vehicle_sha256,
+            "variation": task.variation, "instance_truth": instance.truth}
     keys = {"run_id": task.run_id, "vehicle": task.vehicle, "scenario": task.scenario, "group": task.group, "seed": task.seed}
     path = write_run(task.path, build_table({**keys, **sampled.columns}, meta))
     return {"run_id": task.run_id, "path": path.relative_to(task.root).as_posix(), "group": task.group,
             "scenario": task.scenario, "vehicle": task.vehicle, "seed": task.seed, "rows": sampled.rows,
             "simulated_s": len(raw.time_s) / RAW_RATE_HZ, "rolled_over": bool(raw.rolled_over), "spun": spin["spun"],
-            "sha256": sha256_file(path), "config_sha256": task.config_sha256, "vehicle_sha256": task.vehicle_sha256}
+            "sha256": sha256_file(path), "config_sha256": task.config_sha256, "vehicle_sha256": task.vehicle_sha256,
+            "variation": task.variation, "instance_truth": instance.truth}
 
 
 # ---------------------------------------------------------------------------------------------
@@ -201,9 +207,13 @@ def _selection_key(vehicles: str | list[str]) -> str | list[str]:
 
 
 def plan(group: str, scenario: str | None = None, vehicles: str | list[str] = ALL, seeds: int = 1,
-         out: str | Path = "data", duration_s: float | None = None, sensors: SensorConfig = SensorConfig()) -> list[RunTask]:
-    """The runs of a selection, checked: unknown group, scenario or vehicle, or bad numbers, raise one line."""
+         out: str | Path = "data", duration_s: float | None = None, sensors: SensorConfig = SensorConfig(),
+         variation: str = DEFAULT_VARIATION) -> list[RunTask]:
+    """The runs of a selection, checked: unknown group, scenario, vehicle or variation level, or bad numbers, raise one line."""
     from scenarios import registry
+
+    if variation not in LEVELS:
+        raise GenerateError(f"variation: unknown {variation!r}; valid: {', '.join(LEVELS)}")
 
     groups = registry.groups()
     if group != ALL and group not in groups:
@@ -228,7 +238,7 @@ def plan(group: str, scenario: str | None = None, vehicles: str | list[str] = AL
             raise GenerateError(f"vehicles: unknown {unknown[0] if unknown else vehicles!r}; valid: {ALL}, or a comma list of "
                                 f"{', '.join(family)} or paths to .toml files")
     loaded = _load_vehicles(refs)
-    common = {"duration_s": duration_s, "sensors": sensors.to_dict(), "versions": run_versions()}
+    common = {"duration_s": duration_s, "sensors": sensors.to_dict(), "versions": run_versions(), "variation": variation}
     tasks, matched = [], set()
     for name in in_group:
         sc = registry.get(name)
@@ -239,7 +249,7 @@ def plan(group: str, scenario: str | None = None, vehicles: str | list[str] = AL
             config_sha = _sha256_json({**common, "vehicle": vehicle_params(vehicle), "scenario": sc.to_dict()})
             for seed in range(seeds):
                 tasks.append(RunTask(sc.group, sc.name, vname, seed, str(Path(out)), duration_s, sensors, config_sha,
-                                     vehicle_sha, vehicle))
+                                     vehicle_sha, vehicle, variation))
     if vehicles != ALL and len(matched) < len(loaded):
         lost = next(v for v in loaded if v not in matched)
         raise GenerateError(f"vehicles: {lost!r} is not meant for any selected scenario ({', '.join(in_group)})")
@@ -448,19 +458,21 @@ def check_executor(executor: str, workers: int | None, ray_address: str | None) 
 def generate(group: str, scenario: str | None = None, vehicles: str | list[str] = ALL, seeds: int = 1,
              out: str | Path = "data", workers: int | None = None, executor: str = "process", ray_address: str | None = None,
              duration_s: float | None = None, sensors: SensorConfig = SensorConfig(),
-             progress: GenerationProgress | None = None, on_wait: Callable[[str], None] | None = None) -> GenerateResult:
+             progress: GenerationProgress | None = None, on_wait: Callable[[str], None] | None = None,
+             variation: str = DEFAULT_VARIATION) -> GenerateResult:
     """Generate (or finish) the data set of a selection under ``out``; see the module docstring.
 
     ``on_wait`` is told (one line) when another process holds ``out`` and this one waits for it."""
     start = time.perf_counter()
     check_executor(executor, workers, ray_address)
-    tasks = plan(group, scenario, vehicles, seeds, out, duration_s, sensors)
+    tasks = plan(group, scenario, vehicles, seeds, out, duration_s, sensors, variation)
     try:
         root = fileio.writable_dir(out, "out")
         with fileio.exclusive_lock(root, "out", wait=True, on_wait=on_wait):
             return _generate_locked(tasks, root, start, executor, workers, ray_address, progress,
                                     {"group": group, "scenario": scenario, "vehicles": _selection_key(vehicles), "seeds": seeds,
-                                     "duration_s": duration_s, "sensors": sensors.to_dict(), "versions": run_versions()})
+                                     "duration_s": duration_s, "sensors": sensors.to_dict(), "versions": run_versions(),
+                                     "variation": variation})
     except fileio.FileSafetyError as exc:
         raise GenerateError(str(exc)) from None
 

@@ -51,6 +51,7 @@ from suspension_sim.mjcf import CORNERS, build_vehicle_xml
 from suspension_sim.rawrun import RawRun
 from suspension_sim.road import Road
 from suspension_sim.simulator import T_CX, T_CZ, T_FX, T_FY, T_FZ
+from suspension_sim.variation import Instance
 from suspension_sim.vehicle import Vehicle, load_vehicle
 
 APPLICATION_ID = "wheel_load_lab"
@@ -140,16 +141,18 @@ _PROBE_XML = """<mujoco><worldbody><body name="chassis"><freejoint/><geom type="
 
 
 def record_run(path: str | Path, run: RawRun, frames: pd.DataFrame | None = None, rate_3d_hz: float = RATE_3D_HZ,
-               vehicle: Vehicle | None = None) -> Path:
+               vehicle: Vehicle | None = None, instance: Instance | None = None) -> Path:
     """One simulated run: 3D, loads and sensors; ``frames`` default to ``sensors.sample(run)``.
 
-    ``vehicle``: the run's vehicle (default: loaded by the run's vehicle name; pass it for a vehicle from a file)."""
+    ``vehicle``: the run's nominal vehicle (default: loaded by the run's vehicle name; pass it for a vehicle from a file);
+    ``instance``: the as-built instance the run drove (``suspension_sim.variation``; its car is drawn in 3D, its load
+    cells' errors go into the sensors), None for the nominal car."""
     vehicle = vehicle or load_vehicle(run.vehicle_name)
     if frames is None:
         from datagen.sensors import sample
 
-        frames = pd.DataFrame(sample(run, vehicle).columns)
-    return record_predictions(path, run, frames, {}, rate_3d_hz=rate_3d_hz, vehicle=vehicle)
+        frames = pd.DataFrame(sample(run, vehicle, instance_truth=instance.truth if instance else None).columns)
+    return record_predictions(path, run, frames, {}, rate_3d_hz=rate_3d_hz, vehicle=instance.vehicle if instance else vehicle)
 
 
 def record_predictions(path: str | Path, run: RawRun | None, frames: pd.DataFrame,

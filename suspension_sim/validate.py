@@ -1,16 +1,21 @@
 """Vehicle validation checks: static loads, loop closure, wheel rates.
 
 * static: tire loads sum to the model's weight (0.1 %), front/rear axle loads equal
-  ``m g b / L`` and ``m g a / L`` from the schema's CG (1 %), left equals right (0.5 %);
+  ``m g b / L`` and ``m g a / L`` from the schema's CG (1 %), left equals right (0.5 %), or, for a
+  sprung CG off the centre line (a laden instance), the loads' moment about the centre line
+  ``sum Fz_i y_i`` equals ``m_s g y_cg`` (0.5 % of ``m g`` times half the track);
 * loop closure: the largest ``connect`` violation at rest (0.05 mm) and over 10 s at 20 m/s on an
   ISO 8608 class C road (0.2 mm);
 * wheel rate: the chassis lifted clear of the road and welded to the world, the opposite arm
-  locked, a vertical force at the wheel centre stepped through five levels around the static
-  load; the slope of force against wheel-centre height must equal the rate from the hardpoints,
+  locked, a vertical force at the wheel centre stepped through five levels around the load that
+  holds the corner at design height (:func:`design_corner_load_N`); the slope of force against wheel-centre height must equal the rate from the hardpoints,
   ``k MR^2 + F_s dMR/dz + k_arb (dtheta/dz)^2`` (3 %).
 
 :func:`corner_frequencies` gives the ride and wheel-hop figures of the model READMEs from the
 compiled model's effective unsprung mass (:func:`effective_unsprung_mass_kg`).
+
+``in_memory`` builds the model from the schema without writing MJCF (for as-built instances,
+:mod:`suspension_sim.variation`); else a non-family vehicle's MJCF goes to the cache.
 """
 
 from __future__ import annotations
@@ -24,7 +29,7 @@ from suspension_sim.control import SpeedController
 from suspension_sim.kinematics import CornerKinematics
 from suspension_sim.mjcf import mjcf_dir
 from suspension_sim.road import RoadSpec
-from suspension_sim.simulator import T_FZ, Simulator
+from suspension_sim.simulator import T_CY, T_FZ, Simulator
 from suspension_sim.vehicle import GRAVITY_M_PER_S2, Vehicle
 
 
@@ -47,26 +52,45 @@ def _pct(value: float, reference: float) -> float:
     return 100.0 * (value - reference) / reference
 
 
-def static_checks(vehicle: Vehicle) -> list[Check]:
-    sim = Simulator(vehicle)
+SETTLE_MORE_S = 12  # further 1 s settles, at most, until the loads carry the weight within 0.01 %
+
+
+def _simulator(vehicle: Vehicle, road: RoadSpec | None = None, in_memory: bool = False) -> Simulator:
+    return Simulator.from_schema(vehicle, road) if in_memory else Simulator(vehicle, road)
+
+
+def static_checks(vehicle: Vehicle, in_memory: bool = False) -> list[Check]:
+    sim = _simulator(vehicle, in_memory=in_memory)
+    weight = sim.total_mass_kg * GRAVITY_M_PER_S2
     sim.settle(3.0)
+    for _ in range(SETTLE_MORE_S):  # a laden instance drops far from its design height and settles slower
+        if abs(sim.tire_state[:, T_FZ].sum() - weight) <= 1e-4 * weight:
+            break
+        sim.settle(1.0)
     fz = sim.tire_state[:, T_FZ]
     front_ref, rear_ref = vehicle.static_axle_loads_N()
-    weight = sim.total_mass_kg * GRAVITY_M_PER_S2
     left, right = fz[0] + fz[2], fz[1] + fz[3]
+    c = vehicle.chassis
+    if c.cg_left_of_centre_m == 0.0:
+        lateral = Check("static_left_right_load_error", _pct(left, right), 0.5, "%")
+    else:
+        moment = float(fz @ sim.tire_state[:, T_CY] - sim.data.qpos[1] * fz.sum())
+        half_track = (vehicle.front.track_m + vehicle.rear.track_m) / 4.0
+        expected = c.sprung_mass_kg * GRAVITY_M_PER_S2 * c.cg_left_of_centre_m
+        lateral = Check("static_lateral_moment_error", 100.0 * (moment - expected) / (weight * half_track), 0.5, "%")
     return [
         Check("static_total_load_error", _pct(fz.sum(), weight), 0.1, "%"),
         Check("static_front_axle_load_error", _pct(fz[0] + fz[1], front_ref), 1.0, "%"),
         Check("static_rear_axle_load_error", _pct(fz[2] + fz[3], rear_ref), 1.0, "%"),
-        Check("static_left_right_load_error", _pct(left, right), 0.5, "%"),
+        lateral,
         Check("loop_violation_static", 1e3 * sim.loop_violation_m(), 0.05, "mm"),
     ]
 
 
-def rough_road_check(vehicle: Vehicle, speed_m_per_s: float = 20.0, duration_s: float = 10.0, seed: int = 0) -> Check:
+def rough_road_check(vehicle: Vehicle, speed_m_per_s: float = 20.0, duration_s: float = 10.0, seed: int = 0, in_memory: bool = False) -> Check:
     """Largest loop violation driving straight at ``speed`` on an ISO class C road."""
     road = RoadSpec(iso_class="C", length_m=512.0, width_m=12.8, seed=seed)
-    sim = Simulator(vehicle, road)
+    sim = _simulator(vehicle, road, in_memory)
     sim.reset(speed_m_per_s=speed_m_per_s)
     driver = SpeedController(vehicle)
     worst = 0.0
@@ -78,14 +102,15 @@ def rough_road_check(vehicle: Vehicle, speed_m_per_s: float = 20.0, duration_s: 
     return Check("loop_violation_rough_road", 1e3 * worst, 0.2, "mm")
 
 
-def measured_wheel_rate(vehicle: Vehicle, axle: str, levels_m: tuple[float, ...] = (-0.008, -0.004, 0.0, 0.004, 0.008)) -> float:
+def measured_wheel_rate(vehicle: Vehicle, axle: str, levels_m: tuple[float, ...] = (-0.008, -0.004, 0.0, 0.004, 0.008),
+                        in_memory: bool = False) -> float:
     """Wheel rate (N/m) of the left corner of ``axle`` on a virtual rig (module docstring).
 
     The opposite lower arm is locked at its design angle, as a single-wheel bump with the other
     wheel on the ground, so the anti-roll bar twists by the pushed arm's angle alone.
     """
     left, right = ("fl", "fr") if axle == "front" else ("rl", "rr")
-    sim = Simulator(vehicle)
+    sim = _simulator(vehicle, in_memory=in_memory)
     m, d = sim.model, sim.data
     d.qpos[2] += 0.5  # lift the car clear of the road, then hold it there
     mujoco.mj_forward(m, d)
@@ -95,7 +120,7 @@ def measured_wheel_rate(vehicle: Vehicle, axle: str, levels_m: tuple[float, ...]
     m.jnt_solref[lock] = [2.0 * m.opt.timestep, 1.0]
     upright, wheel = m.body(f"{left}_upright").id, m.body(f"{left}_wheel").id
     expected = expected_wheel_rate(vehicle, axle)
-    preload = vehicle.static_axle_loads_N()[0 if axle == "front" else 1] / 2.0
+    preload = design_corner_load_N(vehicle, axle)
     z0 = float(d.xpos[wheel, 2])
     forces, heights = [], []
     for dz in levels_m:
@@ -110,28 +135,38 @@ def measured_wheel_rate(vehicle: Vehicle, axle: str, levels_m: tuple[float, ...]
     return float(np.polyfit(heights, forces, 1)[0])
 
 
+def design_corner_load_N(vehicle: Vehicle, axle: str) -> float:
+    """Vertical wheel force that holds a corner at its design height: coil-over force there times the motion ratio,
+    plus the unsprung weight (the corner's static load for the trimmed nominal car; less than it for a laden instance)."""
+    a = vehicle.axles[axle]
+    kin = CornerKinematics(a, steered=axle == "front")
+    coil = a.spring_rate_N_per_m * (a.spring_free_length_m - kin.solve(0.0).coilover_length) + a.damper.gas_force_N
+    return coil * kin.motion_ratio() + a.unsprung_mass_kg * GRAVITY_M_PER_S2
+
+
 def expected_wheel_rate(vehicle: Vehicle, axle: str, dz: float = 1e-3) -> float:
     """Single-wheel rate at design from the hardpoint kinematics (N/m).
 
     Virtual work on the corner: ``F_w = F_s MR(z)`` with the spring force ``F_s`` and the motion
     ratio ``MR = -dL/dz``, so ``dF_w/dz = k MR^2 + F_s dMR/dz`` (the second term: the spring's
-    preload times the change of its installation ratio), plus ``k_arb (dtheta/dz)^2`` from the
-    anti-roll bar with the other arm held.
+    preload and the damper's gas force times the change of its installation ratio), plus
+    ``k_arb (dtheta/dz)^2`` from the anti-roll bar with the other arm held.
     """
     a = vehicle.axles[axle]
     kin = CornerKinematics(a, steered=axle == "front")
     mr = kin.motion_ratio()
     design = kin.solve(0.0).coilover_length
-    preload = a.spring_rate_N_per_m * (a.spring_free_length_m - design)
+    preload = a.spring_rate_N_per_m * (a.spring_free_length_m - design) + a.damper.gas_force_N
     lengths = [kin.solve(kin.theta_for_travel(h)).coilover_length for h in (-dz, 0.0, dz)]
     dmr_dz = -(lengths[2] - 2.0 * lengths[1] + lengths[0]) / dz**2
     return a.spring_rate_N_per_m * mr**2 + preload * dmr_dz + a.anti_roll_bar_Nm_per_rad * kin.lower_arm_rate() ** 2
 
 
-def wheel_rate_checks(vehicle: Vehicle) -> list[Check]:
+def wheel_rate_checks(vehicle: Vehicle, in_memory: bool = False) -> list[Check]:
     out = []
     for axle in ("front", "rear"):
-        out.append(Check(f"wheel_rate_error_{axle}", _pct(measured_wheel_rate(vehicle, axle), expected_wheel_rate(vehicle, axle)), 3.0, "%"))
+        measured = measured_wheel_rate(vehicle, axle, in_memory=in_memory)
+        out.append(Check(f"wheel_rate_error_{axle}", _pct(measured, expected_wheel_rate(vehicle, axle)), 3.0, "%"))
     return out
 
 
@@ -201,9 +236,9 @@ def corner_frequencies(vehicle: Vehicle, axle: str, model: mujoco.MjModel | None
                              float(np.sqrt((k_wheel + k_tire) / m_u) / (2.0 * np.pi)), float(zeta[0]), float(zeta[1]))
 
 
-def validate_vehicle_model(vehicle: Vehicle) -> list[Check]:
-    """All checks of one vehicle, in table order."""
-    return static_checks(vehicle) + [rough_road_check(vehicle)] + wheel_rate_checks(vehicle)
+def validate_vehicle_model(vehicle: Vehicle, in_memory: bool = False) -> list[Check]:
+    """All checks of one vehicle (nominal or an as-built instance), in table order."""
+    return static_checks(vehicle, in_memory) + [rough_road_check(vehicle, in_memory=in_memory)] + wheel_rate_checks(vehicle, in_memory)
 
 
 def pinocchio_checks(vehicle: Vehicle) -> list[Check]:

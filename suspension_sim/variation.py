@@ -84,7 +84,7 @@ class LevelSpec:
     unsprung_mass_scale: Uniform
     tire_friction_scale: Uniform
     damper_friction_N: Uniform
-    damper_gas_force_N: Uniform
+    damper_gas_fraction: Uniform  # gas force / the static coil-over force as drawn
     load_cell_gain: Uniform
     load_cell_offset_fraction: Uniform  # zero offset / rated force
     load_cell_zero_tc_per_K: Uniform  # zero drift / rated force per kelvin
@@ -113,7 +113,8 @@ PRODUCTION = LevelSpec(
     unsprung_mass_scale=Uniform(0.97, 1.03, "own estimate (tyre and wheel mass spread, reference 1.7, is across fitments)"),
     tire_friction_scale=Uniform(0.95, 1.05, "own estimate (tyre temperature and age change stiffness 5-10 %, TRL RR25, reference 1.5)"),
     damper_friction_N=Uniform(20.0, 55.0, "damper friction <= 55 N at low speed (damper requirement text, reference 4)"),
-    damper_gas_force_N=Uniform(100.0, 800.0, "twin-tube 3.4-6.9 bar to monotube 25 bar on a 20 mm rod: 0.1-0.8 kN (derived, reference 4)"),
+    damper_gas_fraction=Uniform(0.03, 0.20, "twin-tube 3.4-6.9 bar to monotube 25 bar on a 20 mm rod: 0.1-0.8 kN (derived, reference 4), "
+                                "on a 4 kN passenger-car strut (own scaling, so a light car gets a small damper)"),
     load_cell_gain=Uniform(0.99, 1.01, "own estimate for a calibrated cell (uncalibrated sensitivity +-20 %, non-linearity 0.2 % FS, reference 5)"),
     load_cell_offset_fraction=Uniform(-0.005, 0.005, "own estimate after taring (zero balance +-0.05 mV/V of 1.5 mV/V, reference 5)"),
     load_cell_zero_tc_per_K=Uniform(-5e-5, 5e-5, "zero temperature effect 0.05 % FS per 10 K (Octogon FRB, HBM, reference 5)"),
@@ -131,7 +132,7 @@ WORN = dataclasses.replace(
     tire_pressure_fraction=Uniform(-0.25, 0.0, "0.55 bar low on 2.1-2.4 bar placards: a quarter of cars (NHTSA, reference 1.6)"),
     tire_friction_scale=Uniform(0.85, 1.0, "own estimate: hardened, worn tyres (age hardening +5 % stiffness, TRL RR25, reference 1.5)"),
     damper_friction_N=Uniform(55.0, 150.0, "damper friction <= 150 N with 300-1200 N side load (damper requirement text, reference 4)"),
-    damper_gas_force_N=Uniform(30.0, 400.0, "own estimate: gas partly lost (half the production band and below)"),
+    damper_gas_fraction=Uniform(0.01, 0.10, "own estimate: gas partly lost (half the production band)"),
     load_cell_gain=Uniform(0.97, 1.03, "own estimate: a cell out of calibration"),
     load_cell_offset_fraction=Uniform(-0.02, 0.02, "own estimate: untared zero (zero balance up to 3 % FS, reference 5)"),
     load_cell_zero_tc_per_K=Uniform(-5e-4, 5e-4, "own estimate: ten times the data-sheet zero drift (a drifting, aged cell)"),
@@ -305,7 +306,7 @@ def _damper(v: Vehicle, spec: LevelSpec, rng: np.random.Generator) -> tuple[Vehi
     truth: Truth = {}
     axles = {}
     for axle_name, a in v.axles.items():
-        friction, gas = spec.damper_friction_N.draw(rng), spec.damper_gas_force_N.draw(rng)
+        friction, gas = spec.damper_friction_N.draw(rng), spec.damper_gas_fraction.draw(rng) * static_strut_force_N(v, axle_name)
         damper = dataclasses.replace(a.damper, friction_N=friction, gas_force_N=gas)
         axles[axle_name] = dataclasses.replace(a, damper=damper, spring_free_length_m=a.spring_free_length_m - gas / a.spring_rate_N_per_m)
         truth.update({f"{axle_name}_damper_friction_N": friction, f"{axle_name}_damper_gas_force_N": gas})
