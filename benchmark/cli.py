@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -23,6 +24,7 @@ from benchmark import presets
 from benchmark.data import DEFAULT_CACHE
 from benchmark.splits import SPLITS, SplitError
 from datagen.choices import NameList, OneOf, add_version_option, fail, option
+from suspension_sim.variation import LEVELS
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, help="Benchmark of wheel-load estimators on simulated data.")
 console = Console()
@@ -40,6 +42,7 @@ SCENARIO = OneOf("scenario", [*presets.SCENARIOS, presets.ALL_SCENARIOS])
 PRESET = OneOf("preset", lambda: list(presets.PRESETS), shown=list(presets.PRESETS))  # read when checked: presets can be added
 SPLIT = OneOf("split", list(SPLITS))
 EXECUTOR = OneOf("executor", EXECUTORS)
+VARIATION = OneOf("variation", LEVELS)
 ESTIMATORS = NameList("estimator", _registry_names, shown=list(presets.TITLES), checked_later=lambda name: ":" in name)  # module:Class
 
 
@@ -83,7 +86,6 @@ def _estimator_names(selection: str) -> list[str]:
 
 def _with_vehicles(preset: presets.Preset, selection: str, chosen: tuple[presets.BenchScenario, ...]) -> presets.Preset:
     """The preset with ``--vehicles`` (names and .toml files): Formula Student cars for the fs scenarios, the rest for the others."""
-    import dataclasses
 
     from scenarios.registry import FS_VEHICLE_CLASS
     from suspension_sim.vehicle import VehicleFileError, load_vehicle
@@ -239,6 +241,9 @@ def run(
     ray_address: str | None = typer.Option(None, "--ray-address", help="Ray cluster address (default: start a local Ray)."),
     workers: int | None = typer.Option(None, "--workers", help="Generation runs and (estimator, seed) trainings at a time "
                                        "(default: the preset's generation, trainings one at a time)."),
+    variation: str | None = option(None, "--variation", names=VARIATION,
+                                   help="As-built vehicle instance per generated run: none (the nominal car), production "
+                                   "(the default) or worn."),
 ) -> None:
     """Train every chosen estimator once per seed, score it on the test split, print and write the tables."""
     from benchmark.data import runs_of
@@ -261,6 +266,8 @@ def run(
             fail("--vehicles: not with --data (the dataset's own vehicles are scored)")
         if record:
             fail("--record: not with --data (a recording simulates the run again)")
+        if variation is not None:
+            fail("--variation: not with --data (the dataset's runs were generated at their own level)")
         runs = _user_runs(data)
         if scenario is None:
             chosen: tuple[presets.BenchScenario, ...] = (presets.BenchScenario("data", f"Dataset {data.resolve().name}", "*", None, False),)
@@ -276,6 +283,7 @@ def run(
         default_out = Path("results") / f"{scenario}-{preset_name}"
         if vehicles is not None:
             preset = _with_vehicles(preset, vehicles, chosen)
+        preset = dataclasses.replace(preset, variation=variation or preset.variation)
     config = RunConfig("run", chosen, preset, presets.candidates(names), _seeds(seeds, preset), split,
                        out or default_out, data_dir, force, record, data=data, executor=executor, workers=workers,
                        ray_address=ray_address)

@@ -95,7 +95,7 @@ def ensure_dataset(spec: DataSpec, cache: Path = DEFAULT_CACHE, workers: int | N
     log(f"dataset {key} ({describe(spec)}) under {root}")
     result = generate(spec.group, scenario=spec.scenario, vehicles="all" if spec.vehicles is None else list(spec.vehicles),
                       seeds=spec.seeds, out=root, workers=workers, executor=executor, ray_address=ray_address,
-                      duration_s=spec.duration_s, progress=progress, on_wait=log)
+                      duration_s=spec.duration_s, progress=progress, on_wait=log, variation=spec.variation)
     log(result.summary() if result.generated else f"dataset {key}: cached ({result.runs} runs)")
     runs = pd.DataFrame(list(result.entries)).sort_values("run_id", ignore_index=True)
     digest = hashlib.sha256("".join(f"{r.run_id} {r.sha256}\n" for r in runs.itertuples()).encode()).hexdigest()
@@ -107,7 +107,7 @@ def describe(spec: DataSpec) -> str:
     scenario = "all scenarios" if spec.scenario is None else spec.scenario
     length = "" if spec.duration_s is None else f", {spec.duration_s:g} s"
     group = "every group" if spec.group == "*" else f"group {spec.group}"
-    return f"{group}: {scenario}; {vehicles}; {spec.seeds} seeds{length}"
+    return f"{group}: {scenario}; {vehicles}; {spec.seeds} seeds{length}; variation {spec.variation}"
 
 
 
@@ -193,8 +193,9 @@ def user_dataset(root: Path, scenario: BenchScenario, log: Callable[[str], None]
         raise schema.DatasetError(f"data: {root} has no runs of the benchmark scenario {scenario.name!r}")
     runs = runs.sort_values("run_id", ignore_index=True)
     digest = hashlib.sha256("".join(f"{r.run_id} {r.sha256}\n" for r in runs.itertuples()).encode()).hexdigest()
+    levels = sorted(runs["variation"].fillna("none").astype(str).unique()) if "variation" in runs else ["none"]
     spec = DataSpec(scenario.group, scenario.scenario, tuple(sorted(runs["vehicle"].astype(str).unique())),
-                    int(runs["seed"].nunique()), None)
+                    int(runs["seed"].nunique()), None, ",".join(levels))
     log(f"data: {len(runs)} runs of {root} ({describe(spec)})")
     return Dataset(Path(root), spec, f"data-{digest[:16]}", digest, runs, 0)
 

@@ -41,6 +41,7 @@ class DataSpec:
     vehicles: tuple[str, ...] | None  # None: every vehicle
     seeds: int
     duration_s: float | None
+    variation: str = "production"  # suspension_sim.variation.LEVELS: the as-built instance each run drives
 
 
 @dataclass(frozen=True)
@@ -78,13 +79,14 @@ class Preset:
     workers: int | None = None  # dataset generation processes; None: one per core
     overrides: tuple[tuple[str, tuple[tuple[str, Any], ...]], ...] = ()  # estimator -> config fields, beyond the budget
     keep_spun: bool = True  # keep runs that spun out (manifest ``spun``) in the splits; counted in the summary either way
+    variation: str = "production"  # the datasets' --variation level (suspension_sim.variation.LEVELS)
 
     def overrides_for(self, estimator: str) -> dict[str, Any]:
         return dict(dict(self.overrides).get(estimator, ()))
 
     def data_spec(self, scenario: BenchScenario) -> DataSpec:
         vehicles = self.fs_vehicles if scenario.fs else self.vehicles
-        return DataSpec(scenario.group, scenario.scenario, vehicles, self.data_seeds, self.duration_s)
+        return DataSpec(scenario.group, scenario.scenario, vehicles, self.data_seeds, self.duration_s, self.variation)
 
 
 PRESETS: dict[str, Preset] = {p.name: p for p in (

@@ -489,18 +489,21 @@ def _record(config: RunConfig, scenario: BenchScenario, layout: res.Layout, data
     again, a pure function of vehicle, scenario and seed) and truth against every estimator (first seed)."""
     from datagen.record import record_predictions
     from scenarios.runner import simulate
+    from suspension_sim.variation import instance_for_run
     from suspension_sim.vehicle import load_vehicle
 
     run_id = str(np.load(layout.window)["run_id"])
     row = dataset.runs.set_index("run_id").loc[run_id]
     display.log(f"[{scenario.name}] simulating {run_id} again for the recording")
     vehicle = load_vehicle(row["vehicle"])
-    raw = simulate(vehicle, row["scenario"], int(row["seed"]), duration_s=dataset.spec.duration_s)
+    level = row["variation"] if "variation" in row and isinstance(row["variation"], str) else "none"  # a dataset from before variation: none
+    instance = instance_for_run(vehicle, level, row["scenario"], int(row["seed"]))
+    raw = simulate(instance.vehicle, row["scenario"], int(row["seed"]), duration_s=dataset.spec.duration_s)
     frames = dataset.frames([run_id])
     seed = min(config.seeds)
     predictions = {c.label: estimators.Estimator.load(layout.model(c.label, seed)).predict(frames) for c in config.candidates}
     path = record_predictions(layout.root / "recordings" / f"{run_id.replace('/', '_')}.rrd", raw, frames, predictions,
-                              vehicle=vehicle)
+                              vehicle=instance.vehicle)
     display.log(f"[{scenario.name}] recorded {run_id} to {path}")
     return path
 
