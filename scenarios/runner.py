@@ -39,7 +39,8 @@ from suspension_sim.vehicle import Vehicle
 
 ROLLOVER_TILT_RAD = math.radians(60.0)
 SETTLE_S = 2.0
-SETTLE_TRIES = 5  # settles of SETTLE_S until the loads carry the weight within a fifth of the tolerance
+SETTLE_TRIES = 6  # settles of SETTLE_S, at most, until the loads carry the weight within SETTLED (a laden instance settles slower)
+SETTLED = 1e-4  # |sum of the static tire loads - m g| / (m g) at which the settle stops
 STATIC_LOAD_TOLERANCE = 0.01  # |sum of the static tire loads - m g| / (m g)
 SPIN_SLIP_RAD = math.radians(30.0)  # body slip beyond which a run counts as spun
 SPIN_MIN_SPEED_M_PER_S = 5.0  # body slip is only meaningful while the car moves
@@ -65,7 +66,7 @@ def static_wheel_loads_N(vehicle: Vehicle, model: mujoco.MjModel) -> np.ndarray:
     for _ in range(SETTLE_TRIES):  # a heavily laden instance drops far from the design height and settles slower
         sim.settle(SETTLE_S)
         fz = sim.tire_state[:, T_FZ].copy()
-        if raised_warnings(sim.data) or not np.isfinite(fz).all() or abs(fz.sum() - weight) <= 0.2 * STATIC_LOAD_TOLERANCE * weight:
+        if raised_warnings(sim.data) or not np.isfinite(fz).all() or abs(fz.sum() - weight) <= SETTLED * weight:
             break
     warnings = raised_warnings(sim.data)
     if warnings:

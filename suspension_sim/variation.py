@@ -179,8 +179,8 @@ def draw_instance(nominal: Vehicle, level: str, rng: np.random.Generator, compon
     active = set(spec.components if components is None else components) & set(spec.components)
     streams = dict(zip(COMPONENTS, rng.spawn(len(COMPONENTS))))
     vehicle, truth = nominal, {}
-    for name in COMPONENTS:  # fixed order: each component draws from its own child stream
-        if name in active and name in _APPLY:
+    for name in _APPLY:  # each component draws from its own child stream; the load state fits the as-built masses
+        if name in active:
             vehicle, part = _APPLY[name](vehicle, spec, streams[name])
             truth.update(part)
     try:
@@ -238,7 +238,7 @@ def _point_inertia(mass: float, d: np.ndarray) -> np.ndarray:
 
 
 def _load_state(v: Vehicle, spec: LevelSpec, rng: np.random.Generator) -> tuple[Vehicle, Truth]:
-    """Driver, 0 to seats-1 passengers, luggage and fuel; luggage then passengers are cut to fit the gross mass."""
+    """Driver, 0 to seats-1 passengers, luggage and fuel; luggage, then passengers, then fuel are cut to fit the gross mass."""
     ld = v.loading
     if ld is None:
         raise VariationError(f"{v.source or v.name}: loading: missing table (needed to vary the load state; or use --variation none)")
@@ -253,6 +253,7 @@ def _load_state(v: Vehicle, spec: LevelSpec, rng: np.random.Generator) -> tuple[
         if room >= 0.0 or count == 1:
             break
         count -= 1
+    fuel = max(fuel + min(room, 0.0), 0.0)
     luggage = min(luggage, max(room, 0.0))
     return loaded_vehicle(v, occupants[:count], luggage, fuel)
 
@@ -352,8 +353,8 @@ def _elastokinematics(v: Vehicle, spec: LevelSpec, rng: np.random.Generator) -> 
     return v, {f"{axle}_bushing_rate_scale": spec.bushing_rate_scale.draw(rng) for axle in ("front", "rear")}
 
 
-_APPLY: dict[str, Callable[[Vehicle, LevelSpec, np.random.Generator], tuple[Vehicle, Truth]]] = {
-    "load_state": _load_state, "tolerances": _tolerances, "damper": _damper, "load_cell": _load_cell,
+_APPLY: dict[str, Callable[[Vehicle, LevelSpec, np.random.Generator], tuple[Vehicle, Truth]]] = {  # in the order applied
+    "tolerances": _tolerances, "damper": _damper, "load_state": _load_state, "load_cell": _load_cell,
     "elastokinematics": _elastokinematics,
 }
 

@@ -1,0 +1,228 @@
+"""As-built vehicle instances: reproducible draws, payload statics against lever arms, the nominal path unchanged,
+gross-weight limits, the load-cell model, truth kept from estimators, bad levels."""
+
+from __future__ import annotations
+
+import ast
+import copy
+import json
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+from typer.testing import CliRunner
+
+from benchmark.cli import app as bench_app
+from benchmark.data import FRAME_COLUMNS
+from datagen.cli import app as sim_app
+from datagen.dataset import METADATA_KEY, build_table, run_metadata, vehicle_params, write_run
+from datagen.generate import plan, run_task
+from datagen.sensors import SensorConfig, sample
+from scenarios.runner import simulate, spin_metrics, static_wheel_loads_N
+from suspension_sim.mjcf import build_vehicle_xml
+from suspension_sim.simulator import T_COIL, T_FY, Simulator
+from suspension_sim.validate import static_checks
+from suspension_sim.variation import (
+    COMPONENTS,
+    LEVELS,
+    VariationError,
+    draw_instance,
+    instance_for_run,
+    instance_rng,
+    load_cell_reading_N,
+    loaded_vehicle,
+)
+from suspension_sim.vehicle import GRAVITY_M_PER_S2, VehicleFileError, load_vehicle, vehicle_from_params
+
+ROOT = Path(__file__).resolve().parents[1]
+SCENARIO = "fishhook"
+G = GRAVITY_M_PER_S2
+
+
+def test_instance_is_reproducible_from_its_seed_and_differs_across_seeds(family) -> None:
+    compact = family["compact"]
+    a, b = (instance_for_run(compact, "production", SCENARIO, 3) for _ in range(2))
+    assert a == b and a.vehicle != compact and a.truth
+    json.dumps(a.truth)  # flat and JSON-able
+    assert all(isinstance(v, (int, float, str)) for v in a.truth.values())
+    other = instance_for_run(compact, "production", SCENARIO, 4)
+    assert other.truth.keys() == a.truth.keys() and other.truth != a.truth
+    assert instance_for_run(compact, "production", "double_lane_change", 3).truth != a.truth  # another run id
+    worn = instance_for_run(compact, "worn", SCENARIO, 3)
+    assert worn.truth["front_damper_force_scale"] < 0.9 <= a.truth["front_damper_force_scale"]
+    # One component switched off leaves the others' draws as they were (the attribution study).
+    alone = instance_for_run(compact, "production", SCENARIO, 3, components=["tolerances"])
+    assert alone.truth == {k: v for k, v in a.truth.items() if k in alone.truth} and "payload_kg" not in alone.truth
+    assert alone.vehicle.chassis == compact.chassis and alone.vehicle.front.spring_rate_N_per_m == a.vehicle.front.spring_rate_N_per_m
+
+
+def test_none_is_the_nominal_vehicle(family) -> None:
+    for v in family.values():
+        inst = draw_instance(v, "none", instance_rng(v.name, SCENARIO, 0))
+        assert inst.vehicle is v and inst.truth == {}
+    with pytest.raises(VariationError, match="variation: got 'used'"):
+        draw_instance(family["compact"], "used", np.random.default_rng(0))
+    with pytest.raises(VariationError, match="components: unknown 'paint'"):
+        draw_instance(family["compact"], "production", np.random.default_rng(0), components=["paint"])
+    assert LEVELS == ("none", "production", "worn") and COMPONENTS[:4] == ("load_state", "tolerances", "damper", "load_cell")
+
+
+def test_fs_car_varies_driver_and_fuel_only(family) -> None:
+    fs = family["fs_car"]
+    for seed in range(5):
+        t = instance_for_run(fs, "production", "skidpad_figure8", seed).truth
+        assert t["occupant_count"] == 1 and t["luggage_kg"] == 0.0 and t["passengers_kg"] == 0.0
+        assert 50.0 <= t["driver_kg"] <= 110.0 and 0.0 < t["fuel_kg"] <= fs.loading.fuel_capacity_kg
+
+
+def test_draws_stay_within_gross_mass_and_over_gross_is_an_error(family) -> None:
+    for v in family.values():
+        for seed in range(20):
+            t = instance_for_run(v, "production", SCENARIO, seed).truth
+            assert t["total_mass_kg"] <= v.loading.gross_vehicle_mass_kg + 1e-6
+    compact = family["compact"]
+    with pytest.raises(VariationError, match="exceeds loading.gross_vehicle_mass_kg"):
+        loaded_vehicle(compact, [110.0] * 5, luggage_kg=150.0, fuel_kg=compact.loading.fuel_capacity_kg)
+    with pytest.raises(VariationError, match="occupants: 6 for 5 seats"):
+        loaded_vehicle(compact, [60.0] * 6)
+    params = compact.to_dict()
+    params["loading"]["gross_vehicle_mass_kg"] = compact.total_mass_kg - 1.0
+    with pytest.raises(VehicleFileError, match="bad.toml: loading.gross_vehicle_mass_kg: .* below the car's mass in running order"):
+        vehicle_from_params(params, source="bad.toml")
+
+
+def _settled_axles(vehicle) -> tuple[np.ndarray, float]:
+    """Front/rear axle loads and the loads' moment about the centre line, from the settle the runner does."""
+    model = mujoco.MjModel.from_xml_string(build_vehicle_xml(vehicle))
+    fz = static_wheel_loads_N(vehicle, model)
+    sim = Simulator(vehicle, None, copy.deepcopy(model))
+    sim.settle(8.0)
+    y = sim.tire_state[:, 7] - sim.data.qpos[1]  # T_CY: contact points' lateral position
+    return np.array([fz[0] + fz[1], fz[2] + fz[3]]), float(sim.tire_state[:, 0] @ y)
+
+
+def test_payload_moves_static_loads_by_its_lever_arms(family) -> None:
+    """Two rear passengers, luggage and a full tank: each axle's load changes by m g (lever arm) / L (to 0.5 % of the
+    laden axle load), the left-right moment by m g y."""
+    v = family["compact"]
+    ld, L = v.loading, v.chassis.wheelbase_m
+    occupants, luggage, fuel = [75.0, 0.0, 90.0, 70.0], 60.0, ld.fuel_capacity_kg
+    loaded, truth = loaded_vehicle(v, [occupants[0], 0.001, *occupants[2:]], luggage, fuel)
+    points = [(90.0, ld.seat_positions_m[2]), (70.0, ld.seat_positions_m[3]), (luggage, ld.boot_position_m),
+              (fuel - ld.nominal_fuel_kg, ld.fuel_tank_position_m), (0.001, ld.seat_positions_m[1])]
+    d_rear = sum(m * G * -p[0] for m, p in points) / L
+    d_total = sum(m for m, _ in points) * G
+    expected = np.array([d_total - d_rear, d_rear])
+    assert abs(truth["payload_kg"] * G - d_total) < 1e-6
+    base, m0 = _settled_axles(v)
+    laden, m1 = _settled_axles(loaded)
+    np.testing.assert_allclose(laden, base + expected, rtol=0.005)  # the rest: the laden car pitches, its CG moves
+    assert abs((laden - base).sum() - d_total) <= 1e-3 * d_total  # the payload's weight, all of it
+    moment = sum(m * G * p[1] for m, p in points)
+    assert abs((m1 - m0) - moment) <= 0.005 * laden.sum() * v.front.track_m / 2.0
+
+
+def _table_without_metadata(path: Path):
+    return pq.read_table(path).replace_schema_metadata(None)
+
+
+def test_none_gives_the_nominal_runs_byte_identical_and_production_differs(tmp_path: Path, family) -> None:
+    """``none`` through the generation equals the nominal path with the variation machinery bypassed."""
+    v = family["compact"]
+    files = {}
+    for level in ("none", "production"):
+        (task,) = [t for t in plan("emergency", SCENARIO, "compact", 2, tmp_path / level, 1.0, variation=level) if t.seed == 1]
+        entry = run_task(task)
+        assert entry["variation"] == level and (entry["instance_truth"] == {}) == (level == "none")
+        files[level] = task.path
+        meta = json.loads(pq.read_schema(task.path).metadata[METADATA_KEY])
+        assert meta["variation"] == level and meta["instance_truth"] == entry["instance_truth"]
+        assert meta["vehicle_params"] == json.loads(json.dumps(vehicle_params(v)))  # the nominal car, whatever the level
+    raw = simulate(v, SCENARIO, 1, duration_s=1.0)
+    sampled = sample(raw, v, SensorConfig())
+    keys = {"run_id": task.run_id, "vehicle": "compact", "scenario": SCENARIO, "group": "emergency", "seed": 1}
+    bypass = build_table({**keys, **sampled.columns}, {**run_metadata(raw, v, sampled, SensorConfig()), **spin_metrics(raw)})
+    write_run(tmp_path / "bypass.parquet", bypass)
+    nominal = _table_without_metadata(files["none"])
+    assert nominal.equals(_table_without_metadata(tmp_path / "bypass.parquet"))
+    produced = _table_without_metadata(files["production"])
+    assert not np.array_equal(produced["fl_fz_N"].to_numpy(), nominal["fl_fz_N"].to_numpy())
+
+
+def test_load_cell_model_is_what_the_strut_force_channel_reads(family) -> None:
+    v = family["compact"]
+    inst = instance_for_run(v, "worn", SCENARIO, 2, components=["load_cell"])
+    assert inst.vehicle == v
+    raw = simulate(v, SCENARIO, 2, duration_s=1.0)
+    plain, cell = sample(raw, v), sample(raw, v, instance_truth=inst.truth)
+    t = plain.columns["time_s"]
+    for i, c in enumerate(("fl", "fr", "rl", "rr")):
+        clean = plain.columns[f"{c}_strut_force_clean_N"]
+        np.testing.assert_array_equal(cell.columns[f"{c}_strut_force_clean_N"], clean)  # the clean twin stays physical
+        step = round(1000.0 / plain.rate_hz)
+        lateral = raw.tires[::step, i, T_FY]
+        expected_error = load_cell_reading_N(clean, lateral, t, inst.truth, c) - clean
+        error = cell.columns[f"{c}_strut_force_N"] - plain.columns[f"{c}_strut_force_N"]
+        assert np.abs(expected_error).max() > 20.0  # a worn cell is off by tens of newtons
+        np.testing.assert_allclose(error, expected_error, atol=0.02 * np.abs(lateral).max() * 0.05 + 2.0)
+    g, f0 = inst.truth["fl_load_cell_gain"], inst.truth["fl_load_cell_offset_N"]
+    f = np.array([1000.0, 2000.0])
+    np.testing.assert_allclose(load_cell_reading_N(f, np.zeros(2), np.zeros(2), inst.truth, "fl"), g * f + f0)
+    assert load_cell_reading_N(f, f, np.zeros(2), {}, "fl") is f
+
+
+def test_damper_gas_force_is_applied_and_keeps_ride_height(family) -> None:
+    """The damper component shortens the spring by F_gas / k: with the gas force acting the car stands where it did."""
+    v = family["midsize_sedan"]
+    inst = instance_for_run(v, "production", SCENARIO, 0, components=["damper"])
+    gas = inst.vehicle.front.damper.gas_force_N
+    assert gas / v.front.spring_rate_N_per_m > 0.002  # would sag more than 2 mm if the gas force were lost
+    coil = []
+    for vehicle in (v, inst.vehicle):
+        sim = Simulator.from_schema(vehicle)
+        sim.settle(3.0)
+        coil.append((sim.tire_state[:, T_COIL].copy(), sim.data.qpos[2]))
+    np.testing.assert_allclose(coil[1][0], coil[0][0], rtol=2e-3)  # spring + gas carry the same load
+    assert abs(coil[1][1] - coil[0][1]) < 5e-4  # ride height within 0.5 mm
+
+
+def test_validate_checks_an_instance(family) -> None:
+    inst = instance_for_run(family["midsize_sedan"], "production", SCENARIO, 3)
+    assert inst.vehicle.chassis.cg_left_of_centre_m != 0.0
+    checks = {c.name: c for c in static_checks(inst.vehicle, in_memory=True)}
+    assert "static_lateral_moment_error" in checks and all(c.passed for c in checks.values()), checks
+
+
+def test_estimators_never_see_instance_truth(family) -> None:
+    """Estimators read the nominal vehicle: no estimator module imports the variation module or reads the truth key,
+    and no instance value is a column an estimator gets."""
+    for path in sorted((ROOT / "estimators").rglob("*.py")):
+        text = path.read_text()
+        assert "instance_truth" not in text, path
+        imported = {n.module for n in ast.walk(ast.parse(text)) if isinstance(n, ast.ImportFrom) and n.module}
+        assert "suspension_sim.variation" not in imported, path
+    truth = instance_for_run(family["compact"], "production", SCENARIO, 0).truth
+    assert not set(truth) & set(FRAME_COLUMNS)
+
+
+@pytest.mark.parametrize("args", [
+    (sim_app, ["generate", "--group", "emergency", "--variation", "used"]),
+    (sim_app, ["record", "--scenario", SCENARIO, "--vehicle", "compact", "--out", "x.rrd", "--variation", "used"]),
+    (sim_app, ["validate", "compact", "--variation", "used"]),
+    (bench_app, ["run", "--variation", "used"]),
+])
+def test_bad_variation_exits_2_with_one_line(args) -> None:
+    app, argv = args
+    result = CliRunner().invoke(app, argv)
+    assert result.exit_code == 2
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and "valid: none, production, worn" in lines[0], result.stderr
+
+
+def test_family_files_fill_the_loading_table() -> None:
+    for name in ("city_car", "fs_car", "light_van"):
+        v = load_vehicle(name)
+        ld = v.loading
+        assert ld is not None and ld.nominal_fuel_kg <= ld.fuel_capacity_kg < 100.0 and v.total_mass_kg < ld.gross_vehicle_mass_kg
