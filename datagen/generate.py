@@ -238,6 +238,10 @@ def plan(group: str, scenario: str | None = None, vehicles: str | list[str] = AL
             raise GenerateError(f"vehicles: unknown {unknown[0] if unknown else vehicles!r}; valid: {ALL}, or a comma list of "
                                 f"{', '.join(family)} or paths to .toml files")
     loaded = _load_vehicles(refs)
+    bare = next((v for v, _ in loaded.values() if v.loading is None), None)
+    if variation != "none" and bare is not None:
+        raise GenerateError(f"{bare.source or bare.name}: loading: missing table (seats, boot, fuel tank, gross mass; needed by "
+                            f"--variation {variation}); add it or use --variation none")
     common = {"duration_s": duration_s, "sensors": sensors.to_dict(), "versions": run_versions(), "variation": variation}
     tasks, matched = [], set()
     for name in in_group:

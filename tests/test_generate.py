@@ -219,7 +219,7 @@ def test_the_data_card_lists_every_column_and_every_sensors_noise(first):
         assert f" {spec.bias_std:.4g} |" in row and f" {spec.resolution:.4g} |" in row and f" {spec.total_std(100.0):.4g} (emergency)" in row
     assert "| emergency | 1000 Hz | 100 Hz | 10 | butterworth low-pass, order 4, zero-phase" in card and "| 40 Hz |" in card
     assert "| compact | compact | double_wishbone / double_wishbone |" in card and f"| {SCENARIO} | emergency |" in card
-    assert "## Variation level\n\nnone: every run simulates the nominal vehicle" in card
+    assert "## Variation level\n\nproduction: the run drives an as-built instance of its vehicle" in card  # the default level
     assert "Apache-2.0" in card and "## Known limitations" in card and "without enveloping" in card
     assert f"--scenario {SCENARIO} --vehicles {VEHICLES} --seeds 2 --duration 1 --out <this folder>" in card
     assert str(first) not in card and "| format_version | 3 |" in card  # no paths; byte-identical across roots (test above)
