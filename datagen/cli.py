@@ -178,18 +178,33 @@ def kc(vehicle: str = typer.Argument(..., help=f"{VEHICLE_HELP}."),
 
 @app.command()
 def perf(vehicle: str = typer.Option("fs_car", "--vehicle", help=f"{VEHICLE_HELP}: the vehicle to time."),
+         variation: str = option("none", "--variation", names=VARIATION, help="Time an as-built instance (drawn as the run of "
+                                 "--seed of the first scenario meant for the vehicle draws it) instead of the nominal car."),
+         seed: int = typer.Option(0, "--seed", help="Run seed of the instance (with --variation)."),
          as_json: bool = typer.Option(False, "--json")) -> None:
     """Steps per second of the full vehicle against bare mj_step, their ratio and real-time factor."""
-    from suspension_sim.perf import measure
+    import mujoco
 
-    (v,) = _vehicles(vehicle)
-    result = measure(v)
+    from scenarios import registry
+    from suspension_sim.mjcf import build_vehicle_xml
+    from suspension_sim.perf import measure
+    from suspension_sim.variation import instance_for_run
+
+    (nominal,) = _vehicles(vehicle)
+    if seed < 0:
+        fail(f"seed: must be >= 0, got {seed}")
+    if variation == "none":
+        result = measure(nominal)
+    else:
+        scenario = next(n for n in registry.names() if registry.get(n).meant_for(nominal))
+        v = instance_for_run(nominal, variation, scenario, seed).vehicle
+        result = measure(v, model=mujoco.MjModel.from_xml_string(build_vehicle_xml(v)))
     if as_json:
         typer.echo(json.dumps(result.to_dict(), indent=2))
         return
     table = Table("vehicle", "full (steps/s)", "bare mj_step (steps/s)", "ratio", "real-time factor")
     table.columns[0].no_wrap = True
-    table.add_row(v.name, f"{result.full_steps_per_s:,.0f}", f"{result.bare_steps_per_s:,.0f}", f"{result.ratio:.2f}", f"{result.real_time_factor:.1f}x")
+    table.add_row(nominal.name, f"{result.full_steps_per_s:,.0f}", f"{result.bare_steps_per_s:,.0f}", f"{result.ratio:.2f}", f"{result.real_time_factor:.1f}x")
     console.print(table)
 
 

@@ -29,9 +29,10 @@ class PerfResult:
         return dict(self.__dict__)
 
 
-def measure(vehicle: Vehicle, steps: int = 5000, repeats: int = 3) -> PerfResult:
-    """Best of ``repeats`` timings of ``steps`` steps each, full and bare."""
-    sim = Simulator(vehicle, RoadSpec(iso_class="C", length_m=256.0, width_m=12.8, seed=0))
+def measure(vehicle: Vehicle, steps: int = 5000, repeats: int = 3, model: mujoco.MjModel | None = None) -> PerfResult:
+    """Best of ``repeats`` timings of ``steps`` steps each, full and bare (``model``: the vehicle's compiled model,
+    e.g. an as-built instance's built in memory; default the MJCF folder's)."""
+    sim = Simulator(vehicle, RoadSpec(iso_class="C", length_m=256.0, width_m=12.8, seed=0), model)
     sim.reset(speed_m_per_s=20.0)
     sim.step(10)  # compile and warm up
     sensors = np.empty((steps, sim.model.nsensordata))

@@ -18,7 +18,7 @@ from benchmark.cli import app as bench_app
 from benchmark.data import FRAME_COLUMNS
 from datagen.cli import app as sim_app
 from datagen.dataset import METADATA_KEY, build_table, run_metadata, vehicle_params, write_run
-from datagen.generate import plan, run_task
+from datagen.generate import GenerateError, plan, run_task
 from datagen.sensors import SensorConfig, sample
 from scenarios.runner import simulate, spin_metrics, static_wheel_loads_N
 from suspension_sim.mjcf import build_vehicle_xml
@@ -226,3 +226,14 @@ def test_family_files_fill_the_loading_table() -> None:
         v = load_vehicle(name)
         ld = v.loading
         assert ld is not None and ld.nominal_fuel_kg <= ld.fuel_capacity_kg < 100.0 and v.total_mass_kg < ld.gross_vehicle_mass_kg
+
+
+def test_a_vehicle_file_without_loading_needs_variation_none(tmp_path: Path) -> None:
+    text = (ROOT / "suspension_sim" / "models" / "vehicles" / "compact.toml").read_text()
+    start = text.index("[loading]")
+    path = tmp_path / "compact.toml"
+    path.write_text(text[:start] + text[text.index("\n[front]\n", start) + 1:])
+    assert load_vehicle(str(path)).loading is None
+    with pytest.raises(GenerateError, match=r"compact.toml: loading: missing table .* use --variation none"):
+        plan("emergency", SCENARIO, str(path), 1, tmp_path / "out", 1.0, variation="production")
+    assert len(plan("emergency", SCENARIO, str(path), 1, tmp_path / "out", 1.0, variation="none")) == 1
