@@ -358,21 +358,3 @@ _APPLY: dict[str, Callable[[Vehicle, LevelSpec, np.random.Generator], tuple[Vehi
     "elastokinematics": _elastokinematics,
 }
 
-
-def static_load_shift_N(nominal: Vehicle, loaded: Vehicle) -> tuple[float, float]:
-    """Rigid-body change of the front and rear axle loads from a payload: the moment balance m g (lever arm) / L."""
-    df, dr = (x - y for x, y in zip(loaded.static_axle_loads_N(), nominal.static_axle_loads_N()))
-    return float(df), float(dr)
-
-
-def describe(level: str) -> str:
-    """One line per distribution of a level, for the CLI and the README table."""
-    if level == "none":
-        return "none: the nominal vehicle"
-    spec = SPECS[check_level(level)]
-    lines = [f"{spec.name}: components {', '.join(spec.components)}"]
-    for f in fields(LevelSpec):
-        value = getattr(spec, f.name)
-        if isinstance(value, Uniform):
-            lines.append(f"  {f.name}: U({value.low:g}, {value.high:g}) - {value.source}")
-    return "\n".join(lines)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import ast
 import copy
+import dataclasses
 import json
 from pathlib import Path
 
@@ -22,7 +23,7 @@ from datagen.generate import GenerateError, plan, run_task
 from datagen.sensors import SensorConfig, sample
 from scenarios.runner import simulate, spin_metrics, static_wheel_loads_N
 from suspension_sim.mjcf import build_vehicle_xml
-from suspension_sim.simulator import T_COIL, T_FY, Simulator
+from suspension_sim.simulator import T_COIL, T_CY, T_FY, T_FZ, Simulator
 from suspension_sim.validate import static_checks
 from suspension_sim.variation import (
     COMPONENTS,
@@ -99,8 +100,8 @@ def _settled_axles(vehicle) -> tuple[np.ndarray, float]:
     fz = static_wheel_loads_N(vehicle, model)
     sim = Simulator(vehicle, None, copy.deepcopy(model))
     sim.settle(8.0)
-    y = sim.tire_state[:, 7] - sim.data.qpos[1]  # T_CY: contact points' lateral position
-    return np.array([fz[0] + fz[1], fz[2] + fz[3]]), float(sim.tire_state[:, 0] @ y)
+    y = sim.tire_state[:, T_CY] - sim.data.qpos[1]  # contact points' lateral position
+    return np.array([fz[0] + fz[1], fz[2] + fz[3]]), float(sim.tire_state[:, T_FZ] @ y)
 
 
 def test_payload_moves_static_loads_by_its_lever_arms(family) -> None:
@@ -166,7 +167,10 @@ def test_load_cell_model_is_what_the_strut_force_channel_reads(family) -> None:
         expected_error = load_cell_reading_N(clean, lateral, t, inst.truth, c) - clean
         error = cell.columns[f"{c}_strut_force_N"] - plain.columns[f"{c}_strut_force_N"]
         assert np.abs(expected_error).max() > 20.0  # a worn cell is off by tens of newtons
-        np.testing.assert_allclose(error, expected_error, atol=0.02 * np.abs(lateral).max() * 0.05 + 2.0)
+        # The channel's cross-talk sees the anti-alias-filtered tyre force, this the raw samples (10 % of its peak);
+        # 1 N for the 16-bit quantisation of the reading.
+        atol = abs(inst.truth[f"{c}_load_cell_crosstalk"]) * 0.1 * np.abs(lateral).max() + 1.0
+        np.testing.assert_allclose(error, expected_error, atol=atol)
     g, f0 = inst.truth["fl_load_cell_gain"], inst.truth["fl_load_cell_offset_N"]
     f = np.array([1000.0, 2000.0])
     np.testing.assert_allclose(load_cell_reading_N(f, np.zeros(2), np.zeros(2), inst.truth, "fl"), g * f + f0)
@@ -237,3 +241,13 @@ def test_a_vehicle_file_without_loading_needs_variation_none(tmp_path: Path) -> 
     with pytest.raises(GenerateError, match=r"compact.toml: loading: missing table .* use --variation none"):
         plan("emergency", SCENARIO, str(path), 1, tmp_path / "out", 1.0, variation="production")
     assert len(plan("emergency", SCENARIO, str(path), 1, tmp_path / "out", 1.0, variation="none")) == 1
+
+
+def test_the_level_keys_the_benchmark_dataset_cache() -> None:
+    from benchmark.data import config_hash, describe
+    from benchmark.presets import PRESETS, BenchScenario
+
+    spec = PRESETS["smoke"].data_spec(BenchScenario("normal", "Normal", "normal", None, False))
+    assert spec.variation == "production"
+    none = dataclasses.replace(spec, variation="none")
+    assert config_hash(none) != config_hash(spec) and "variation none" in describe(none)
