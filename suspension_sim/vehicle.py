@@ -9,6 +9,10 @@ Every length is in m, mass in kg, force in N, angle in rad, rate in N/m unless t
 says otherwise. A malformed file raises :class:`VehicleFileError` with one line naming the file
 and the field.
 
+An optional ``[loading]`` table (:class:`Loading`: seats, boot, fuel tank, gross mass) says where
+an as-built instance's payload goes (:mod:`suspension_sim.variation`); a file without it can only
+run at ``--variation none``.
+
 Names are identifiers, never paths: a vehicle's ``name`` matches :data:`NAME_PATTERN`
 (``^[a-z0-9_]+$``) and a vehicle file's ``name`` equals its file stem, so nothing derived from a
 name (``models/mjcf/<name>``, ``models/tires/<tire>.toml``) can leave its folder. Paths are taken
