@@ -395,7 +395,8 @@ def test_item8_a_truncated_pair_file_is_trained_again(tiny, tmp_path):
 def test_item9_spun_runs_are_flagged_in_manifest_and_metadata_and_counted_by_the_benchmark(tmp_path):
     preset = Preset("spin", "issue 16 test", vehicles=("compact", "sports_coupe"), fs_vehicles=("fs_car",), data_seeds=2,
                     duration_s=None, seeds=1, budget=Budget(max_epochs=1, max_minutes=0.05),
-                    split=SplitConfig(seed=0, test_fraction=0.5, val_fraction=0.0), workers=2)
+                    split=SplitConfig(seed=0, test_fraction=0.5, val_fraction=0.0), workers=2,
+                    variation="none")  # the nominal cars: which of them spins is the physics this test pins
     scenario = BenchScenario("emergency", "Emergency Driving", "emergency", "sine_with_dwell", False)
     kept = run(_config(tmp_path / "kept", tmp_path / "data", preset, scenario), _Quiet())
     (root,) = [p for p in (tmp_path / "data").iterdir() if p.is_dir()]
