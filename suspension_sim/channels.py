@@ -2,7 +2,9 @@
 
 Suspension travel is the coil-over compression from its design length (the trimmed static
 length), + bump; the strut force is the pushrod's axial force (the load-cell site's z axis runs
-along the pushrod) on a pushrod corner and the coil-over force on a double wishbone, + compression.
+along the pushrod) on a pushrod corner, the force through the top mount on a double wishbone with one
+(its spring and damper on the mount's deflection, as a load cell between mount and body reads it) and
+the coil-over force on a rigid double wishbone, + compression.
 Keys are the dataset's column names (:mod:`datagen.schema`).
 """
 
@@ -12,6 +14,7 @@ from typing import Protocol
 
 import numpy as np
 
+from suspension_sim.elasto import top_mount_force_N
 from suspension_sim.mjcf import CORNERS
 from suspension_sim.rawrun import RawRun
 from suspension_sim.simulator import (
@@ -56,6 +59,8 @@ def measurands(raw: SensorRecord, vehicle: Vehicle) -> dict[str, np.ndarray]:
         out[f"{c}_susp_vel_m_per_s"] = -s(f"{c}_damper_velocity")[:, 0]
         if axle.suspension == "pushrod_rocker":
             out[f"{c}_strut_force_N"] = s(f"{c}_pushrod_force")[:, 2]
+        elif axle.compliance is not None:
+            out[f"{c}_strut_force_N"] = top_mount_force_N(axle, s(f"{c}_top_mount_pos")[:, 0], s(f"{c}_top_mount_vel")[:, 0])
         else:
             out[f"{c}_strut_force_N"] = s(f"{c}_coilover_force")[:, 0]
         out[f"{c}_wheel_speed_rad_per_s"] = s(f"{c}_wheel_speed")[:, 0]

@@ -49,6 +49,23 @@ Conventions (ISO 8855 axes: X forward, Y left, Z up; every quantity per wheel un
   parallel travel (bar untwisted, c = 0), single-wheel rate with the other arm held (c = 1), wheel rate
   in roll (c = 2); roll stiffness (N m/deg, axle, suspension only) ``k_roll track^2 / 2``.
 
+Compliance (:func:`compliance_gradients`), as on a K&C rig, on the compiled MuJoCo model with its bushings,
+top mounts and drop links (:mod:`suspension_sim.elasto`): the body lifted clear of the road and held, every
+wheel loaded at its contact patch with its static load, the rack held (the steering wheel clamped); then
+each load case applied to all four contact patches at once, the same ISO direction on both sides (parallel
+lateral force as in a left turn: + Y, toward the turn centre), by central difference about zero:
+
+* lateral force ``F_y`` (+ left): compliance steer (deg/kN, road-wheel angle + left: negative = steer
+  away from the force, understeer on a front axle), compliance camber (deg/kN, camber as above: the
+  left wheel, pushed outboard at the ground, leans its top inboard, negative; the right one positive)
+  and lateral wheel-centre compliance (mm/kN, + in the force's direction);
+* longitudinal force ``F_x`` at the contact patch, per kN of braking force (``-X``; the brake torque is
+  reacted in the upright): braking compliance steer (deg/kN, toe change, + toe-in) and longitudinal
+  wheel-centre compliance (mm/kN, + rearward, recession);
+* aligning torque ``M_z`` (+ about + Z, nose left): compliance steer (deg/kN m, road-wheel angle + left).
+
+A rigid vehicle (no ``compliance`` table) has gradients near zero: only the loop closure's stiffness.
+
 Derivatives are central differences in the lower-arm angle (divided by the wheel-centre rise).
 :func:`write_report` writes one CSV and one multi-panel PNG (matplotlib, object-oriented: no backend is
 switched) per sweep, and the gradient table as ``gradients.json`` and ``gradients.csv``.
@@ -64,11 +81,13 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import mujoco
 import numpy as np
 from matplotlib.figure import Figure
 
 from suspension_sim.fileio import atomic_write, atomic_write_text
 from suspension_sim.kinematics import CornerKinematics, unit
+from suspension_sim.mjcf import CORNERS
 from suspension_sim.vehicle import Axle, Vehicle
 
 D_THETA_RAD = 1e-5
@@ -420,6 +439,81 @@ def gradients(vehicle: Vehicle) -> list[Gradient]:
             add("Ackermann road-wheel angle", "deg", di, do, "left (inner), right (outer), from straight ahead")
             gain = DEG * 1e-3 * kin.steer_gain()
             add("steering gain", "deg/mm", gain, gain, "road-wheel angle per rack travel at centre")
+    return rows
+
+
+# ---------------------------------------------------------------------------------------------
+# Compliance on the rig
+# ---------------------------------------------------------------------------------------------
+
+COMPLIANCE_FORCE_N = 1000.0  # +- this force (and +- COMPLIANCE_TORQUE_NM) about zero
+COMPLIANCE_TORQUE_NM = 100.0
+RIG_SETTLE_STEPS = 150  # steps between re-applying the loads at the moved contact patches
+RIG_SETTLE_PASSES = 8
+
+
+def _rig_state(sim: Any) -> np.ndarray:
+    """Per corner (4, 4): road-wheel angle (rad, + left), camber (rad, per wheel), wheel centre x and y (m), body frame."""
+    d = sim.data
+    rot = d.xmat[sim.chassis_id].reshape(3, 3)
+    out = np.zeros((4, 4))
+    for i, c in enumerate(CORNERS):
+        wheel = sim.model.body(f"{c}_wheel").id
+        s = rot.T @ (d.xmat[wheel].reshape(3, 3) @ sim.model.jnt_axis[sim.model.joint(f"{c}_wheel").id])
+        side = 1.0 if c[1] == "l" else -1.0
+        wc = rot.T @ (d.xpos[wheel] - d.xpos[sim.chassis_id])
+        out[i] = [math.atan2(-s[0], s[1]), -side * math.asin(s[2]), wc[0], wc[1]]
+    return out
+
+
+def _rig_response(sim: Any, vehicle: Vehicle, force: np.ndarray, torque_z: float) -> np.ndarray:
+    """The rig state with the static load plus ``force`` (body frame, N) and ``torque_z`` (N m) at every contact patch."""
+    d = sim.data
+    front, rear = vehicle.static_axle_loads_N()
+    rot = d.xmat[sim.chassis_id].reshape(3, 3)
+    for _ in range(RIG_SETTLE_PASSES):
+        for i, c in enumerate(CORNERS):
+            axle = vehicle.front if c[0] == "f" else vehicle.rear
+            fz = (front if c[0] == "f" else rear) / 2.0
+            upright, wheel = sim.model.body(f"{c}_upright").id, sim.model.body(f"{c}_wheel").id
+            spin = d.xmat[wheel].reshape(3, 3) @ sim.model.jnt_axis[sim.model.joint(f"{c}_wheel").id]
+            down = unit(np.array([0.0, 0.0, -1.0]) + spin[2] * spin)
+            patch = d.xpos[wheel] + _contact_radius(axle) * down
+            f = rot @ (force + np.array([0.0, 0.0, fz]))
+            d.xfrc_applied[upright, 0:3] = f
+            d.xfrc_applied[upright, 3:6] = np.cross(patch - d.xipos[upright], f) + rot @ np.array([0.0, 0.0, torque_z])
+        sim.step(RIG_SETTLE_STEPS)
+    return _rig_state(sim)
+
+
+def compliance_gradients(vehicle: Vehicle, force_N: float = COMPLIANCE_FORCE_N, torque_Nm: float = COMPLIANCE_TORQUE_NM) -> list[Gradient]:
+    """Compliance steer, camber and wheel-centre compliance of both axles on the rig (module docstring)."""
+    from suspension_sim.simulator import Simulator
+
+    sim = Simulator(vehicle)
+    sim.data.qpos[2] += 0.5  # clear of the road: the rig's pads carry the wheels
+    mujoco.mj_forward(sim.model, sim.data)
+    sim.hold_chassis(True)
+    cases = {"fy": (np.array([0.0, force_N, 0.0]), 0.0), "fx": (np.array([-force_N, 0.0, 0.0]), 0.0),
+             "mz": (np.zeros(3), torque_Nm)}
+    delta = {}
+    for key, (f, t) in cases.items():
+        plus = _rig_response(sim, vehicle, f, t)
+        minus = _rig_response(sim, vehicle, -f, -t)
+        delta[key] = (plus - minus) / 2.0
+    kn, knm = 1e-3 * force_N, 1e-3 * torque_Nm
+    rows: list[Gradient] = []
+    for axle, (il, ir) in (("front", (0, 1)), ("rear", (2, 3))):
+        def add(name: str, unit_: str, key: str, col: int, scale: float, definition: str) -> None:
+            rows.append(Gradient(axle, name, unit_, _f(scale * delta[key][il, col]), _f(scale * delta[key][ir, col]), definition))
+
+        add("lateral force compliance steer", "deg/kN", "fy", 0, DEG / kn, "d(road-wheel angle, + left)/d(F_y at the contact patch, + left)")
+        add("lateral force compliance camber", "deg/kN", "fy", 1, DEG / kn, "d(camber, negative top inboard)/d(F_y, + left)")
+        add("lateral compliance", "mm/kN", "fy", 3, 1e3 / kn, "d(wheel-centre y)/d(F_y, + left)")
+        rows.append(Gradient(axle, "braking force compliance steer", "deg/kN", _f(-DEG / kn * delta["fx"][il, 0]), _f(DEG / kn * delta["fx"][ir, 0]),
+                             "d(toe, + in)/d(braking force at the contact patch)"))  # toe: - steer on the left, + on the right
+        add("longitudinal compliance", "mm/kN", "fx", 2, -1e3 / kn, "d(wheel-centre recession, + rearward)/d(braking force at the contact patch)")
+        add("aligning torque compliance steer", "deg/kN m", "mz", 0, DEG / knm, "d(road-wheel angle, + left)/d(M_z, + about +Z), steering wheel held")
     return rows
 
 

@@ -32,8 +32,9 @@ from pathlib import Path
 
 import numpy as np
 
-from suspension_sim import fileio, kinematics
-from suspension_sim.kinematics import CornerKinematics, design_spin_axis
+from suspension_sim import elasto, fileio, kinematics
+from suspension_sim.elasto import TOP_MOUNT_MASS_KG
+from suspension_sim.kinematics import CornerKinematics, design_spin_axis, unit
 from suspension_sim.paths import MJCF_DIR, VEHICLES_DIR
 from suspension_sim.vehicle import LINK_MASS_SHARE, Axle, Vehicle, VehicleFileError, load_vehicle
 
@@ -46,6 +47,10 @@ LINK_RADIUS_M = 0.008
 # unsprung mass on each link body; the upright takes the rest.
 RACK_MASS_KG = 1.5
 ROCKER_MASS_KG = 0.4
+ARM_DAMPING_NM_S_PER_RAD = 0.05  # the "arm" class hinge damping
+# Armature of a bushing slide: k / (2 pi f)^2 puts its mode at f or below, stable at the 1 ms step (a
+# small link on a stiff bushing alone is not); it weighs on the bushing deflection only.
+BUSHING_MODE_HZ = 150.0
 FRONT_VIEW_COLOR = {"chassis": "0.75 0.12 0.12 0.6", "link": "0.7 0.7 0.72 1", "upright": "0.35 0.35 0.4 1",
                     "wheel": "0.08 0.08 0.08 1", "spring": "0.9 0.6 0.1 1"}
 
@@ -67,6 +72,14 @@ class CornerInfo:
     def axis(self, a: np.ndarray) -> np.ndarray:
         """Left-corner rotation axis -> this corner's axis (pseudo-vector mirror for the right)."""
         return a.copy() if self.side > 0 else np.array([-a[0], a[1], -a[2]])
+
+
+def top_mount_armature_kg(axle: Axle) -> float:
+    """Armature of the top-mount slide: the coil-over damper force is explicit in the step, so the mount's
+    inertia must keep ``c dt / m`` at 0.5 or below for the damper table's steepest slope ``c``."""
+    d = axle.damper
+    slopes = [float(np.max(np.diff(f) / np.diff(v))) for v, f in ((d.bump_velocity_m_per_s, d.bump_force_N), (d.rebound_velocity_m_per_s, d.rebound_force_N))]
+    return max(0.0, 2.0 * max(slopes) * TIMESTEP_S - TOP_MOUNT_MASS_KG)
 
 
 def corner_infos(v: Vehicle) -> list[CornerInfo]:
@@ -173,7 +186,7 @@ class _Builder:
         ball = _sub(top, "default", **{"class": "ball"})
         _sub(ball, "joint", type="ball", damping="0.001", armature="1e-5")
         hinge = _sub(top, "default", **{"class": "arm"})
-        _sub(hinge, "joint", type="hinge", damping="0.05", armature="1e-4")
+        _sub(hinge, "joint", type="hinge", damping=_fmt(ARM_DAMPING_NM_S_PER_RAD), armature="1e-4")
         rocker = _sub(top, "default", **{"class": "rocker"})
         _sub(rocker, "joint", type="hinge", damping="0.05", armature="0.002")
         wheel = _sub(top, "default", **{"class": "wheel"})
@@ -185,6 +198,17 @@ class _Builder:
         _sub(chassis, "geom", rgba=FRONT_VIEW_COLOR["chassis"])
         spring = _sub(top, "default", **{"class": "coilover"})
         _sub(spring, "tendon", width="0.012", rgba=FRONT_VIEW_COLOR["spring"])
+        for axle_name, axle in self.v.axles.items():
+            cc = axle.compliance
+            if cc is None:
+                continue
+            for kind, k, c in (("radial", cc.bushing_radial_N_per_m, cc.bushing_radial_damping_N_s_per_m),
+                               ("axial", cc.bushing_axial_N_per_m, cc.bushing_axial_damping_N_s_per_m)):
+                bushing = _sub(top, "default", **{"class": f"{axle_name}_bushing_{kind}"})
+                _sub(bushing, "joint", type="slide", stiffness=_fmt(2.0 * k), damping=_fmt(2.0 * c), armature=_fmt(2.0 * k / (2.0 * np.pi * BUSHING_MODE_HZ) ** 2))
+            mount = _sub(top, "default", **{"class": f"{axle_name}_top_mount"})
+            _sub(mount, "joint", type="slide", stiffness=_fmt(cc.top_mount_axial_N_per_m), damping=_fmt(cc.top_mount_damping_N_s_per_m),
+                 armature=_fmt(top_mount_armature_kg(axle)))
 
     def _chassis_inertial(self, chassis: ET.Element) -> None:
         """Chassis body mass such that chassis + rack + rockers have the schema's sprung CG."""
@@ -195,6 +219,8 @@ class _Builder:
         for corner in self.corners:
             if corner.axle.suspension == "pushrod_rocker":
                 extra.append((ROCKER_MASS_KG, corner.point(corner.axle.hardpoints.array("rocker_pivot"))))
+            if corner.axle.compliance is not None:
+                extra.append((TOP_MOUNT_MASS_KG, corner.point(corner.axle.hardpoints.array("coilover_chassis"))))
         m_extra = sum(m for m, _ in extra)
         mass = c.sprung_mass_kg - m_extra
         moment = c.sprung_mass_kg * self.chassis_pos - sum(m * p for m, p in extra)
@@ -221,8 +247,9 @@ class _Builder:
         kin = CornerKinematics(a)
         # Lower arm (hinge on the chassis) carrying the upright and wheel.
         lower = _sub(chassis, "body", name=f"{n}_lower_arm", pos=self.rel(P["lca_front"], self.chassis_pos))
+        self._bushings(lower, f"{n}_lower_arm", c, kin.lower_axis)
         _sub(lower, "joint", name=f"{n}_lower_arm", **{"class": "arm"}, axis=_fmt(c.axis(kin.lower_axis)),
-             range=_fmt(self._arm_range(kin, a)))
+             range=_fmt(self._arm_range(kin, a)), **self._torsion(a))
         o = P["lca_front"]
         _sub(lower, "inertial", **self._arm_inertial(m_u * LINK_MASS_SHARE["lower_arm"], P["lca_front"], P["lca_rear"], P["lca_outer"], o))
         for end in ("lca_front", "lca_rear"):
@@ -256,7 +283,8 @@ class _Builder:
             self._pushrod(upright, uo, P, c, m_u)
         # Upper arm.
         upper = _sub(chassis, "body", name=f"{n}_upper_arm", pos=self.rel(P["uca_front"], self.chassis_pos))
-        _sub(upper, "joint", name=f"{n}_upper_arm", **{"class": "arm"}, axis=_fmt(c.axis(kin.upper_axis)))
+        self._bushings(upper, f"{n}_upper_arm", c, kin.upper_axis)
+        _sub(upper, "joint", name=f"{n}_upper_arm", **{"class": "arm"}, axis=_fmt(c.axis(kin.upper_axis)), **self._torsion(a))
         uf = P["uca_front"]
         _sub(upper, "inertial", **self._arm_inertial(m_u * LINK_MASS_SHARE["upper_arm"], P["uca_front"], P["uca_rear"], P["uca_outer"], uf))
         for end in ("uca_front", "uca_rear"):
@@ -284,11 +312,40 @@ class _Builder:
             _sub(rocker, "site", name=f"{n}_rocker_pushrod", pos=self.rel(P["pushrod_inner"], rp))
             _sub(rocker, "site", name=f"{n}_coilover_arm", pos=self.rel(P["coilover_arm"], rp))
             self._connect(f"{n}_pushrod", f"{n}_pushrod_end", f"{n}_rocker_pushrod")
-        _sub(chassis, "site", name=f"{n}_coilover_chassis", pos=self.rel(P["coilover_chassis"], self.chassis_pos))
+        if a.compliance is None:
+            _sub(chassis, "site", name=f"{n}_coilover_chassis", pos=self.rel(P["coilover_chassis"], self.chassis_pos))
+        else:
+            self._top_mount(chassis, c, P)
         sprung_imu = c.point(np.array([hp.wheel_center[0], hp.lca_front[1], hp.uca_front[2]]))
         _sub(chassis, "site", name=f"{n}_sprung_imu", pos=self.rel(sprung_imu, self.chassis_pos), size="0.015", rgba="0 1 0 1")
         self._coilover(c, kin)
         self._corner_sensors(c, pushrod)
+
+    def _bushings(self, arm: ET.Element, name: str, c: CornerInfo, axis: np.ndarray) -> None:
+        """Slide joints of an arm's pivot bushings (:mod:`suspension_sim.elasto`): along the pivot axis and across it."""
+        if c.axle.compliance is None:
+            return
+        across = unit(np.cross(axis, [0.0, 0.0, 1.0]))
+        for suffix, kind, u in (("axial", "axial", axis), ("radial_h", "radial", across), ("radial_v", "radial", np.cross(across, axis))):
+            mirrored = np.array([u[0], c.side * u[1], u[2]])  # a translation mirrors as a polar vector
+            _sub(arm, "joint", name=f"{name}_bushing_{suffix}", **{"class": f"{c.axle_name}_bushing_{kind}"}, axis=_fmt(mirrored))
+
+    def _torsion(self, a: Axle) -> dict[str, str]:
+        """Hinge attributes of the bushings' torsional rate and damping (two bushings per arm), none when rigid."""
+        cc = a.compliance
+        if cc is None:
+            return {}
+        return {"stiffness": _fmt(2.0 * cc.bushing_torsional_Nm_per_rad), "damping": _fmt(ARM_DAMPING_NM_S_PER_RAD + 2.0 * cc.bushing_torsional_damping_Nm_s_per_rad)}
+
+    def _top_mount(self, chassis: ET.Element, c: CornerInfo, P: dict[str, np.ndarray]) -> None:
+        """The top mount: a slide along the coil-over carrying its upper end, preloaded to the design spring force."""
+        n, a = c.name, c.axle
+        u = unit(P["coilover_chassis"] - P["coilover_arm"])  # up the strut, toward the body
+        mount = _sub(chassis, "body", name=f"{n}_top_mount", pos=self.rel(P["coilover_chassis"], self.chassis_pos))
+        _sub(mount, "joint", name=f"{n}_top_mount", **{"class": f"{c.axle_name}_top_mount"}, axis=_fmt(u),
+             springref=_fmt(elasto.top_mount_spring_reference_m(a)))
+        _sub(mount, "inertial", pos="0 0 0", mass=_fmt(TOP_MOUNT_MASS_KG), diaginertia=_fmt(np.full(3, 1e-3)))
+        _sub(mount, "site", name=f"{n}_coilover_chassis", pos="0 0 0")
 
     def _pushrod(self, parent: ET.Element, parent_world: np.ndarray, P: dict[str, np.ndarray], c: CornerInfo, m_u: float) -> None:
         n = c.name
@@ -348,6 +405,9 @@ class _Builder:
         _sub(s, "actuatorfrc", name=f"{n}_coilover_force", actuator=f"{n}_coilover")
         if pushrod:
             _sub(s, "force", name=f"{n}_pushrod_force", site=f"{n}_pushrod_load_cell")
+        if c.axle.compliance is not None:  # the top mount's deflection and its rate: the load cell's force (channels)
+            _sub(s, "jointpos", name=f"{n}_top_mount_pos", joint=f"{n}_top_mount")
+            _sub(s, "jointvel", name=f"{n}_top_mount_vel", joint=f"{n}_top_mount")
         _sub(s, "jointvel", name=f"{n}_wheel_speed", joint=f"{n}_wheel")
         _sub(s, "jointpos", name=f"{n}_lower_arm_angle", joint=f"{n}_lower_arm")
         _sub(s, "framepos", name=f"{n}_wheel_pos", objtype="site", objname=f"{n}_wheel_center")
@@ -411,7 +471,7 @@ def cache_dir() -> Path:
 
 @functools.lru_cache(maxsize=1)
 def _generator_digest() -> bytes:
-    return hashlib.sha256(Path(__file__).read_bytes() + Path(kinematics.__file__).read_bytes()).digest()
+    return hashlib.sha256(Path(__file__).read_bytes() + Path(kinematics.__file__).read_bytes() + Path(elasto.__file__).read_bytes()).digest()
 
 
 def model_hash(v: Vehicle) -> str:

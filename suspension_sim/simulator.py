@@ -15,7 +15,8 @@ MuJoCo's arrays in place and writes the applied forces, then ``mj_step2``. The k
   ``gamma = asin(a . n)`` (a the left-pointing spin axis: positive when the top leans right), a low-speed slip-velocity damping that fades
   out above ``low_speed_m_per_s``, and rolling resistance ``-f_r Fz R0`` about the axle;
 * per corner, the coil-over force ``max(0, k (L0 - L)) + bump stop + damper table(-dL/dt)`` on
-  the tendon actuator, and the anti-roll bar torque ``-k_arb (theta_l - theta_r)`` on the lower arms;
+  the tendon actuator, and the anti-roll bar torque ``-k_arb (theta_l - theta_r)`` on the lower arms
+  (``k_arb`` with the compliant drop links in series, :func:`~suspension_sim.elasto.effective_arb_Nm_per_rad`);
 * aerodynamic drag and lift at the centre of pressure; brake torque as joint dry friction
   (``dof_frictionloss``), so a braked car stands still; drive torque on the wheel motors, cut
   above the maximum wheel speed.
@@ -32,6 +33,7 @@ import mujoco
 import numpy as np
 from numba import njit
 
+from suspension_sim.elasto import effective_arb_Nm_per_rad
 from suspension_sim.fileio import FileSafetyError
 from suspension_sim.kinematics import CornerKinematics
 from suspension_sim.mjcf import CORNERS, build_vehicle_xml, corner_infos, model_dir
@@ -334,7 +336,7 @@ class Simulator:
             cpar[i, C_L0] = a.spring_free_length_m
             cpar[i, C_LBS] = design_length - a.bump_stop_gap_m
             cpar[i, C_KBS] = a.bump_stop_rate_N_per_m
-            cpar[i, C_ARB] = a.anti_roll_bar_Nm_per_rad
+            cpar[i, C_ARB] = effective_arb_Nm_per_rad(a)  # the drop links in series with the bar
             bias = v.brakes.front_bias if info.axle_name == "front" else 1.0 - v.brakes.front_bias
             cpar[i, C_BRAKE_SHARE] = bias / 2.0
             cpar[i, C_WMAX] = v.drivetrain.max_wheel_speed_rad_per_s

@@ -7,7 +7,10 @@
 * wheel rate: the chassis lifted clear of the road and welded to the world, the opposite arm
   locked, a vertical force at the wheel centre stepped through five levels around the static
   load; the slope of force against wheel-centre height must equal the rate from the hardpoints,
-  ``k MR^2 + F_s dMR/dz + k_arb (dtheta/dz)^2`` (3 %).
+  ``k MR^2 + F_s dMR/dz + k_arb (dtheta/dz)^2`` (3 %), with bushings, top mount and drop links
+  (:mod:`suspension_sim.elasto`): ``k`` the coil spring in series with the top mount, ``k_arb`` the
+  bar in series with its drop links, plus the bushings' torsional rate ``2 k_t ((dtheta_l/dz)^2 +
+  (dtheta_u/dz)^2)`` in parallel. The loop-closure checks run on the model with its bushings.
 
 :func:`corner_frequencies` gives the ride and wheel-hop figures of the model READMEs from the
 compiled model's effective unsprung mass (:func:`effective_unsprung_mass_kg`).
@@ -20,6 +23,7 @@ from dataclasses import asdict, dataclass
 import mujoco
 import numpy as np
 
+from suspension_sim import elasto
 from suspension_sim.control import SpeedController
 from suspension_sim.kinematics import CornerKinematics
 from suspension_sim.mjcf import mjcf_dir
@@ -125,7 +129,8 @@ def expected_wheel_rate(vehicle: Vehicle, axle: str, dz: float = 1e-3) -> float:
     preload = a.spring_rate_N_per_m * (a.spring_free_length_m - design)
     lengths = [kin.solve(kin.theta_for_travel(h)).coilover_length for h in (-dz, 0.0, dz)]
     dmr_dz = -(lengths[2] - 2.0 * lengths[1] + lengths[0]) / dz**2
-    return a.spring_rate_N_per_m * mr**2 + preload * dmr_dz + a.anti_roll_bar_Nm_per_rad * kin.lower_arm_rate() ** 2
+    return (elasto.series_spring_rate_N_per_m(a) * mr**2 + preload * dmr_dz + elasto.effective_arb_Nm_per_rad(a) * kin.lower_arm_rate() ** 2
+            + elasto.bushing_wheel_rate_N_per_m(a, steered=axle == "front"))
 
 
 def wheel_rate_checks(vehicle: Vehicle) -> list[Check]:
@@ -143,13 +148,15 @@ def effective_unsprung_mass_kg(vehicle: Vehicle, corner: str = "fl", model: mujo
     (``M`` the joint-space inertia with the joint armatures, ``G`` the Jacobian of the corner's
     ``connect`` constraints). It is the wheel, the upright and the share of the arms, tie rod and
     pushrod that moves with the wheel centre: less than ``unsprung_mass_kg``, as the links pivot on
-    the chassis. The wheel spins freely (its spin inertia does not count).
+    the chassis. The wheel spins freely (its spin inertia does not count). Bushings and top mounts are held
+    (their joints left out): the figure is the rigid linkage's.
     """
     if model is None:
         model = mujoco.MjModel.from_xml_path(str(mjcf_dir(vehicle.name) / "vehicle.xml"))
     data = mujoco.MjData(model)
     mujoco.mj_forward(model, data)  # qpos0 is the design pose
-    dofs = [i for i in range(model.nv) if model.joint(model.dof_jntid[i]).name.startswith(f"{corner}_")]
+    dofs = [i for i in range(model.nv) if (name := model.joint(model.dof_jntid[i]).name).startswith(f"{corner}_")
+            and "_bushing_" not in name and not name.endswith("_top_mount")]
     full = np.zeros((model.nv, model.nv))
     mujoco.mj_fullM(model, data, full)
     jacp, jacr = np.zeros((3, model.nv)), np.zeros((3, model.nv))

@@ -133,6 +133,29 @@ def _extrapolated_interp(x: np.ndarray, xp: tuple[float, ...], fp: tuple[float, 
 
 
 @dataclass(frozen=True)
+class Compliance:
+    """Elastokinematics of one axle's corners (a ``[front.compliance]`` / ``[rear.compliance]`` table;
+    absent: the rigid linkage of rod ends).
+
+    Rubber bushings sit at both chassis pivots (front, rear) of each control arm: ``radial`` across
+    the pivot axis, ``axial`` along it, ``torsional`` about it (rates per bushing; the two bushings of
+    an arm act in parallel, and the torsional rate adds ``k_t (dtheta/dz)^2`` per arm to the wheel rate).
+    The top mount is an axial spring and damper in series between the body and the coil-over's upper end;
+    the drop links are the anti-roll bar's links to the lower arms, in series with the bar.
+    """
+
+    bushing_radial_N_per_m: float
+    bushing_axial_N_per_m: float
+    bushing_torsional_Nm_per_rad: float
+    bushing_radial_damping_N_s_per_m: float
+    bushing_axial_damping_N_s_per_m: float
+    bushing_torsional_damping_Nm_s_per_rad: float
+    top_mount_axial_N_per_m: float
+    top_mount_damping_N_s_per_m: float
+    drop_link_N_per_m: float
+
+
+@dataclass(frozen=True)
 class Axle:
     """One axle: suspension type, corner geometry, masses, spring, damper, bar and tire."""
 
@@ -153,6 +176,7 @@ class Axle:
     damper: Damper
     hardpoints: Hardpoints
     pushrod_mount: str | None = None
+    compliance: Compliance | None = None  # None: rigid pivots, top mount and drop links
 
 
 @dataclass(frozen=True)
@@ -227,7 +251,7 @@ class Vehicle:
 # Loading and validation
 # ---------------------------------------------------------------------------------------------
 
-_TABLE_TYPES = {Chassis, Hardpoints, Damper, Steering, Drivetrain, Brakes, Aero}
+_TABLE_TYPES = {Chassis, Hardpoints, Damper, Steering, Drivetrain, Brakes, Aero, Compliance}
 
 
 # --- names and paths: load_vehicle, resolve_vehicle_path, vehicle_names, the in-process registrations ---
@@ -394,6 +418,8 @@ def _build_table(cls: type, table: dict[str, Any], source: str, prefix: str) -> 
             raise VehicleFileError(f"{source}: {key}: missing")
         hint = hints[f.name]
         value = table[f.name]
+        if get_origin(hint) is not None and type(None) in get_args(hint) and set(get_args(hint)) & _TABLE_TYPES:
+            hint = next(a for a in get_args(hint) if a in _TABLE_TYPES)  # an optional table
         if hint in _TABLE_TYPES:
             if not isinstance(value, dict):
                 raise VehicleFileError(f"{source}: {key}: expected a table")
@@ -520,6 +546,10 @@ def _validate_axle(fail: "_Failer", name: str, a: Axle) -> None:
         check_closure(a)
     except GeometryError as exc:
         fail(f"{name}.hardpoints.{exc.field}", str(exc))
+    if a.compliance is not None:
+        for f in fields(Compliance):
+            check = fail.non_negative if "_damping_" in f.name else fail.positive
+            check(f"{name}.compliance.{f.name}", getattr(a.compliance, f.name))
 
 
 class _Failer:
