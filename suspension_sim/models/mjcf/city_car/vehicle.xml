@@ -33,12 +33,30 @@
       <default class="coilover">
         <tendon width="0.012" rgba="0.9 0.6 0.1 1" />
       </default>
+      <default class="front_bushing_radial">
+        <joint type="slide" stiffness="2.4e+06" damping="6000" armature="2.7019" />
+      </default>
+      <default class="front_bushing_axial">
+        <joint type="slide" stiffness="500000" damping="1200" armature="0.562895" />
+      </default>
+      <default class="front_top_mount">
+        <joint type="slide" stiffness="1.5e+06" damping="1500" armature="7.32" />
+      </default>
+      <default class="rear_bushing_radial">
+        <joint type="slide" stiffness="2.4e+06" damping="6000" armature="2.7019" />
+      </default>
+      <default class="rear_bushing_axial">
+        <joint type="slide" stiffness="500000" damping="1200" armature="0.562895" />
+      </default>
+      <default class="rear_top_mount">
+        <joint type="slide" stiffness="1.5e+06" damping="1500" armature="4.92" />
+      </default>
     </default>
   </default>
   <worldbody>
     <body name="chassis" pos="-0.918 0 0.52" childclass="city_car">
       <freejoint name="chassis_free" />
-      <inertial pos="-0.00151402 0 0.00056685" mass="909.5" diaginertia="338 1040 1070" />
+      <inertial pos="-0.000230812 0 0.000824682" mass="905.5" diaginertia="338 1040 1070" />
       <geom name="body" type="box" class="chassis" pos="-0.292 0 0" size="1.8 0.57435 0.13" />
       <site name="imu" pos="0 0 0" size="0.02" rgba="0 1 0 1" />
       <body name="rack" pos="0.918 0 -0.3437">
@@ -59,7 +77,10 @@
         </body>
       </body>
       <body name="fl_lower_arm" pos="1.088 0.2863 -0.3806">
-        <joint name="fl_lower_arm" class="arm" axis="1 0 0" range="-0.399529 0.375904" />
+        <joint name="fl_lower_arm_bushing_axial" class="front_bushing_axial" axis="1 0 0" />
+        <joint name="fl_lower_arm_bushing_radial_h" class="front_bushing_radial" axis="0 -1 0" />
+        <joint name="fl_lower_arm_bushing_radial_v" class="front_bushing_radial" axis="0 0 1" />
+        <joint name="fl_lower_arm" class="arm" axis="1 0 0" range="-0.399529 0.375904" stiffness="114" damping="0.45" />
         <inertial pos="-0.17 0.17135 -0.0031" mass="1.8" fullinertia="0.0177375 0.017461 0.0350717 0 0 0.000318711" />
         <geom name="fl_lca_front_link" class="link" fromto="0 0 0 -0.17 0.3427 -0.0062" />
         <geom name="fl_lca_rear_link" class="link" fromto="-0.34 0 0 -0.17 0.3427 -0.0062" />
@@ -81,16 +102,26 @@
         </body>
       </body>
       <body name="fl_upper_arm" pos="1.048 0.3512 -0.1323">
-        <joint name="fl_upper_arm" class="arm" axis="1 0 0" />
+        <joint name="fl_upper_arm_bushing_axial" class="front_bushing_axial" axis="1 0 0" />
+        <joint name="fl_upper_arm_bushing_radial_h" class="front_bushing_radial" axis="0 -1 0" />
+        <joint name="fl_upper_arm_bushing_radial_v" class="front_bushing_radial" axis="0 0 1" />
+        <joint name="fl_upper_arm" class="arm" axis="1 0 0" stiffness="114" damping="0.45" />
         <inertial pos="-0.139 0.1114 0.01495" mass="1.2" fullinertia="0.00513018 0.0069586 0.0118332 0.00040104 5.382e-05 -0.000666172" />
         <geom name="fl_uca_front_link" class="link" fromto="0 0 0 -0.148 0.2228 0.0299" />
         <geom name="fl_uca_rear_link" class="link" fromto="-0.26 0 0 -0.148 0.2228 0.0299" />
         <site name="fl_upper_arm_ball" pos="-0.148 0.2228 0.0299" />
       </body>
-      <site name="fl_coilover_chassis" pos="0.918 0.4776 -0.0628" />
+      <body name="fl_top_mount" pos="0.918 0.4776 -0.0628">
+        <joint name="fl_top_mount" class="front_top_mount" axis="0 -0.13904 0.990287" springref="-0.00284541" />
+        <inertial pos="0 0 0" mass="1" diaginertia="0.001 0.001 0.001" />
+        <site name="fl_coilover_chassis" pos="0 0 0" />
+      </body>
       <site name="fl_sprung_imu" pos="0.918 0.2863 -0.1323" size="0.015" rgba="0 1 0 1" />
       <body name="fr_lower_arm" pos="1.088 -0.2863 -0.3806">
-        <joint name="fr_lower_arm" class="arm" axis="-1 0 0" range="-0.399529 0.375904" />
+        <joint name="fr_lower_arm_bushing_axial" class="front_bushing_axial" axis="1 0 0" />
+        <joint name="fr_lower_arm_bushing_radial_h" class="front_bushing_radial" axis="0 1 0" />
+        <joint name="fr_lower_arm_bushing_radial_v" class="front_bushing_radial" axis="0 0 1" />
+        <joint name="fr_lower_arm" class="arm" axis="-1 0 0" range="-0.399529 0.375904" stiffness="114" damping="0.45" />
         <inertial pos="-0.17 -0.17135 -0.0031" mass="1.8" fullinertia="0.0177375 0.017461 0.0350717 0 0 -0.000318711" />
         <geom name="fr_lca_front_link" class="link" fromto="0 0 0 -0.17 -0.3427 -0.0062" />
         <geom name="fr_lca_rear_link" class="link" fromto="-0.34 0 0 -0.17 -0.3427 -0.0062" />
@@ -112,16 +143,26 @@
         </body>
       </body>
       <body name="fr_upper_arm" pos="1.048 -0.3512 -0.1323">
-        <joint name="fr_upper_arm" class="arm" axis="-1 0 0" />
+        <joint name="fr_upper_arm_bushing_axial" class="front_bushing_axial" axis="1 0 0" />
+        <joint name="fr_upper_arm_bushing_radial_h" class="front_bushing_radial" axis="0 1 0" />
+        <joint name="fr_upper_arm_bushing_radial_v" class="front_bushing_radial" axis="0 0 1" />
+        <joint name="fr_upper_arm" class="arm" axis="-1 0 0" stiffness="114" damping="0.45" />
         <inertial pos="-0.139 -0.1114 0.01495" mass="1.2" fullinertia="0.00513018 0.0069586 0.0118332 -0.00040104 5.382e-05 0.000666172" />
         <geom name="fr_uca_front_link" class="link" fromto="0 0 0 -0.148 -0.2228 0.0299" />
         <geom name="fr_uca_rear_link" class="link" fromto="-0.26 0 0 -0.148 -0.2228 0.0299" />
         <site name="fr_upper_arm_ball" pos="-0.148 -0.2228 0.0299" />
       </body>
-      <site name="fr_coilover_chassis" pos="0.918 -0.4776 -0.0628" />
+      <body name="fr_top_mount" pos="0.918 -0.4776 -0.0628">
+        <joint name="fr_top_mount" class="front_top_mount" axis="0 0.13904 0.990287" springref="-0.00284541" />
+        <inertial pos="0 0 0" mass="1" diaginertia="0.001 0.001 0.001" />
+        <site name="fr_coilover_chassis" pos="0 0 0" />
+      </body>
       <site name="fr_sprung_imu" pos="0.918 -0.2863 -0.1323" size="0.015" rgba="0 1 0 1" />
       <body name="rl_lower_arm" pos="-1.332 0.2852 -0.3617">
-        <joint name="rl_lower_arm" class="arm" axis="1 0 0" range="-0.397606 0.371232" />
+        <joint name="rl_lower_arm_bushing_axial" class="rear_bushing_axial" axis="1 0 0" />
+        <joint name="rl_lower_arm_bushing_radial_h" class="rear_bushing_radial" axis="0 -1 0" />
+        <joint name="rl_lower_arm_bushing_radial_v" class="rear_bushing_radial" axis="0 0 1" />
+        <joint name="rl_lower_arm" class="arm" axis="1 0 0" range="-0.397606 0.371232" stiffness="114" damping="0.45" />
         <inertial pos="-0.17 0.1709 -0.00965" mass="1.62" fullinertia="0.0159256 0.01576 0.0314814 0 0 0.00089056" />
         <geom name="rl_lca_front_link" class="link" fromto="0 0 0 -0.17 0.3418 -0.0193" />
         <geom name="rl_lca_rear_link" class="link" fromto="-0.34 0 0 -0.17 0.3418 -0.0193" />
@@ -143,7 +184,10 @@
         </body>
       </body>
       <body name="rl_upper_arm" pos="-1.372 0.3499 -0.1268">
-        <joint name="rl_upper_arm" class="arm" axis="1 0 0" />
+        <joint name="rl_upper_arm_bushing_axial" class="rear_bushing_axial" axis="1 0 0" />
+        <joint name="rl_upper_arm_bushing_radial_h" class="rear_bushing_radial" axis="0 -1 0" />
+        <joint name="rl_upper_arm_bushing_radial_v" class="rear_bushing_radial" axis="0 0 1" />
+        <joint name="rl_upper_arm" class="arm" axis="1 0 0" stiffness="114" damping="0.45" />
         <inertial pos="-0.13 0.11105 0.0151" mass="1.08" fullinertia="0.00459076 0.0062352 0.0105927 0 0 -0.000603668" />
         <geom name="rl_uca_front_link" class="link" fromto="0 0 0 -0.13 0.2221 0.0302" />
         <geom name="rl_uca_rear_link" class="link" fromto="-0.26 0 0 -0.13 0.2221 0.0302" />
@@ -155,10 +199,17 @@
         <geom name="rl_tie_rod" class="link" fromto="0 0 0 0 0.3108 -0.0073" />
         <site name="rl_tie_rod_outer" pos="0 0.3108 -0.0073" />
       </body>
-      <site name="rl_coilover_chassis" pos="-1.502 0.4759 -0.0528" />
+      <body name="rl_top_mount" pos="-1.502 0.4759 -0.0528">
+        <joint name="rl_top_mount" class="rear_top_mount" axis="0 -0.13904 0.990287" springref="-0.00176796" />
+        <inertial pos="0 0 0" mass="1" diaginertia="0.001 0.001 0.001" />
+        <site name="rl_coilover_chassis" pos="0 0 0" />
+      </body>
       <site name="rl_sprung_imu" pos="-1.502 0.2852 -0.1268" size="0.015" rgba="0 1 0 1" />
       <body name="rr_lower_arm" pos="-1.332 -0.2852 -0.3617">
-        <joint name="rr_lower_arm" class="arm" axis="-1 0 0" range="-0.397606 0.371232" />
+        <joint name="rr_lower_arm_bushing_axial" class="rear_bushing_axial" axis="1 0 0" />
+        <joint name="rr_lower_arm_bushing_radial_h" class="rear_bushing_radial" axis="0 1 0" />
+        <joint name="rr_lower_arm_bushing_radial_v" class="rear_bushing_radial" axis="0 0 1" />
+        <joint name="rr_lower_arm" class="arm" axis="-1 0 0" range="-0.397606 0.371232" stiffness="114" damping="0.45" />
         <inertial pos="-0.17 -0.1709 -0.00965" mass="1.62" fullinertia="0.0159256 0.01576 0.0314814 0 0 -0.00089056" />
         <geom name="rr_lca_front_link" class="link" fromto="0 0 0 -0.17 -0.3418 -0.0193" />
         <geom name="rr_lca_rear_link" class="link" fromto="-0.34 0 0 -0.17 -0.3418 -0.0193" />
@@ -180,7 +231,10 @@
         </body>
       </body>
       <body name="rr_upper_arm" pos="-1.372 -0.3499 -0.1268">
-        <joint name="rr_upper_arm" class="arm" axis="-1 0 0" />
+        <joint name="rr_upper_arm_bushing_axial" class="rear_bushing_axial" axis="1 0 0" />
+        <joint name="rr_upper_arm_bushing_radial_h" class="rear_bushing_radial" axis="0 1 0" />
+        <joint name="rr_upper_arm_bushing_radial_v" class="rear_bushing_radial" axis="0 0 1" />
+        <joint name="rr_upper_arm" class="arm" axis="-1 0 0" stiffness="114" damping="0.45" />
         <inertial pos="-0.13 -0.11105 0.0151" mass="1.08" fullinertia="0.00459076 0.0062352 0.0105927 0 0 0.000603668" />
         <geom name="rr_uca_front_link" class="link" fromto="0 0 0 -0.13 -0.2221 0.0302" />
         <geom name="rr_uca_rear_link" class="link" fromto="-0.26 0 0 -0.13 -0.2221 0.0302" />
@@ -192,24 +246,28 @@
         <geom name="rr_tie_rod" class="link" fromto="0 0 0 0 -0.3108 -0.0073" />
         <site name="rr_tie_rod_outer" pos="0 -0.3108 -0.0073" />
       </body>
-      <site name="rr_coilover_chassis" pos="-1.502 -0.4759 -0.0528" />
+      <body name="rr_top_mount" pos="-1.502 -0.4759 -0.0528">
+        <joint name="rr_top_mount" class="rear_top_mount" axis="0 0.13904 0.990287" springref="-0.00176796" />
+        <inertial pos="0 0 0" mass="1" diaginertia="0.001 0.001 0.001" />
+        <site name="rr_coilover_chassis" pos="0 0 0" />
+      </body>
       <site name="rr_sprung_imu" pos="-1.502 -0.2852 -0.1268" size="0.015" rgba="0 1 0 1" />
     </body>
   </worldbody>
   <tendon>
-    <spatial name="fl_coilover" class="coilover" stiffness="45000" springlength="0.39508" damping="2600">
+    <spatial name="fl_coilover" class="coilover" stiffness="45000" springlength="0.39476" damping="2600">
       <site site="fl_coilover_chassis" />
       <site site="fl_coilover_arm" />
     </spatial>
-    <spatial name="fr_coilover" class="coilover" stiffness="45000" springlength="0.39508" damping="2600">
+    <spatial name="fr_coilover" class="coilover" stiffness="45000" springlength="0.39476" damping="2600">
       <site site="fr_coilover_chassis" />
       <site site="fr_coilover_arm" />
     </spatial>
-    <spatial name="rl_coilover" class="coilover" stiffness="34900" springlength="0.37645" damping="1844">
+    <spatial name="rl_coilover" class="coilover" stiffness="34900" springlength="0.3759" damping="1844">
       <site site="rl_coilover_chassis" />
       <site site="rl_coilover_arm" />
     </spatial>
-    <spatial name="rr_coilover" class="coilover" stiffness="34900" springlength="0.37645" damping="1844">
+    <spatial name="rr_coilover" class="coilover" stiffness="34900" springlength="0.3759" damping="1844">
       <site site="rr_coilover_chassis" />
       <site site="rr_coilover_arm" />
     </spatial>
@@ -241,6 +299,8 @@
     <tendonpos name="fl_damper_length" tendon="fl_coilover" />
     <tendonvel name="fl_damper_velocity" tendon="fl_coilover" />
     <actuatorfrc name="fl_coilover_force" actuator="fl_coilover" />
+    <jointpos name="fl_top_mount_pos" joint="fl_top_mount" />
+    <jointvel name="fl_top_mount_vel" joint="fl_top_mount" />
     <jointvel name="fl_wheel_speed" joint="fl_wheel" />
     <jointpos name="fl_lower_arm_angle" joint="fl_lower_arm" />
     <framepos name="fl_wheel_pos" objtype="site" objname="fl_wheel_center" />
@@ -250,6 +310,8 @@
     <tendonpos name="fr_damper_length" tendon="fr_coilover" />
     <tendonvel name="fr_damper_velocity" tendon="fr_coilover" />
     <actuatorfrc name="fr_coilover_force" actuator="fr_coilover" />
+    <jointpos name="fr_top_mount_pos" joint="fr_top_mount" />
+    <jointvel name="fr_top_mount_vel" joint="fr_top_mount" />
     <jointvel name="fr_wheel_speed" joint="fr_wheel" />
     <jointpos name="fr_lower_arm_angle" joint="fr_lower_arm" />
     <framepos name="fr_wheel_pos" objtype="site" objname="fr_wheel_center" />
@@ -259,6 +321,8 @@
     <tendonpos name="rl_damper_length" tendon="rl_coilover" />
     <tendonvel name="rl_damper_velocity" tendon="rl_coilover" />
     <actuatorfrc name="rl_coilover_force" actuator="rl_coilover" />
+    <jointpos name="rl_top_mount_pos" joint="rl_top_mount" />
+    <jointvel name="rl_top_mount_vel" joint="rl_top_mount" />
     <jointvel name="rl_wheel_speed" joint="rl_wheel" />
     <jointpos name="rl_lower_arm_angle" joint="rl_lower_arm" />
     <framepos name="rl_wheel_pos" objtype="site" objname="rl_wheel_center" />
@@ -268,6 +332,8 @@
     <tendonpos name="rr_damper_length" tendon="rr_coilover" />
     <tendonvel name="rr_damper_velocity" tendon="rr_coilover" />
     <actuatorfrc name="rr_coilover_force" actuator="rr_coilover" />
+    <jointpos name="rr_top_mount_pos" joint="rr_top_mount" />
+    <jointvel name="rr_top_mount_vel" joint="rr_top_mount" />
     <jointvel name="rr_wheel_speed" joint="rr_wheel" />
     <jointpos name="rr_lower_arm_angle" joint="rr_lower_arm" />
     <framepos name="rr_wheel_pos" objtype="site" objname="rr_wheel_center" />

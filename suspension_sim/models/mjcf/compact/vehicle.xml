@@ -33,12 +33,30 @@
       <default class="coilover">
         <tendon width="0.012" rgba="0.9 0.6 0.1 1" />
       </default>
+      <default class="front_bushing_radial">
+        <joint type="slide" stiffness="2.4e+06" damping="6000" armature="2.7019" />
+      </default>
+      <default class="front_bushing_axial">
+        <joint type="slide" stiffness="500000" damping="1200" armature="0.562895" />
+      </default>
+      <default class="front_top_mount">
+        <joint type="slide" stiffness="1.5e+06" damping="1500" armature="9.8" />
+      </default>
+      <default class="rear_bushing_radial">
+        <joint type="slide" stiffness="2.4e+06" damping="6000" armature="2.7019" />
+      </default>
+      <default class="rear_bushing_axial">
+        <joint type="slide" stiffness="500000" damping="1200" armature="0.562895" />
+      </default>
+      <default class="rear_top_mount">
+        <joint type="slide" stiffness="1.5e+06" damping="1500" armature="6.68" />
+      </default>
     </default>
   </default>
   <worldbody>
     <body name="chassis" pos="-1.002 0 0.53" childclass="compact">
       <freejoint name="chassis_free" />
-      <inertial pos="-0.00122644 0 0.000429131" mass="1225.5" diaginertia="490 1880 1980" />
+      <inertial pos="-0.000195661 0 0.000574949" mass="1221.5" diaginertia="490 1880 1980" />
       <geom name="body" type="box" class="chassis" pos="-0.316 0 0" size="2.142 0.62615 0.1325" />
       <site name="imu" pos="0 0 0" size="0.02" rgba="0 1 0 1" />
       <body name="rack" pos="1.002 0 -0.3506">
@@ -59,7 +77,10 @@
         </body>
       </body>
       <body name="fl_lower_arm" pos="1.172 0.3177 -0.3869">
-        <joint name="fl_lower_arm" class="arm" axis="1 0 0" range="-0.363683 0.347207" />
+        <joint name="fl_lower_arm_bushing_axial" class="front_bushing_axial" axis="1 0 0" />
+        <joint name="fl_lower_arm_bushing_radial_h" class="front_bushing_radial" axis="0 -1 0" />
+        <joint name="fl_lower_arm_bushing_radial_v" class="front_bushing_radial" axis="0 0 1" />
+        <joint name="fl_lower_arm" class="arm" axis="1 0 0" range="-0.363683 0.347207" stiffness="114" damping="0.45" />
         <inertial pos="-0.17 0.1859 -0.003" mass="2.16" fullinertia="0.0250271 0.0209527 0.0458286 0 0 0.000401544" />
         <geom name="fl_lca_front_link" class="link" fromto="0 0 0 -0.17 0.3718 -0.006" />
         <geom name="fl_lca_rear_link" class="link" fromto="-0.34 0 0 -0.17 0.3718 -0.006" />
@@ -81,16 +102,26 @@
         </body>
       </body>
       <body name="fl_upper_arm" pos="1.132 0.3929 -0.106">
-        <joint name="fl_upper_arm" class="arm" axis="1 0 0" />
+        <joint name="fl_upper_arm_bushing_axial" class="front_bushing_axial" axis="1 0 0" />
+        <joint name="fl_upper_arm_bushing_radial_h" class="front_bushing_radial" axis="0 -1 0" />
+        <joint name="fl_upper_arm_bushing_radial_v" class="front_bushing_radial" axis="0 0 1" />
+        <joint name="fl_upper_arm" class="arm" axis="1 0 0" stiffness="114" damping="0.45" />
         <inertial pos="-0.14 0.1208 0.01915" mass="1.44" fullinertia="0.00727265 0.00842819 0.0152566 0.00057984 9.192e-05 -0.00111039" />
         <geom name="fl_uca_front_link" class="link" fromto="0 0 0 -0.15 0.2416 0.0383" />
         <geom name="fl_uca_rear_link" class="link" fromto="-0.26 0 0 -0.15 0.2416 0.0383" />
         <site name="fl_upper_arm_ball" pos="-0.15 0.2416 0.0383" />
       </body>
-      <site name="fl_coilover_chassis" pos="1.002 0.526 -0.0491" />
+      <body name="fl_top_mount" pos="1.002 0.526 -0.0491">
+        <joint name="fl_top_mount" class="front_top_mount" axis="0 -0.139059 0.990284" springref="-0.00383235" />
+        <inertial pos="0 0 0" mass="1" diaginertia="0.001 0.001 0.001" />
+        <site name="fl_coilover_chassis" pos="0 0 0" />
+      </body>
       <site name="fl_sprung_imu" pos="1.002 0.3177 -0.106" size="0.015" rgba="0 1 0 1" />
       <body name="fr_lower_arm" pos="1.172 -0.3177 -0.3869">
-        <joint name="fr_lower_arm" class="arm" axis="-1 0 0" range="-0.363683 0.347207" />
+        <joint name="fr_lower_arm_bushing_axial" class="front_bushing_axial" axis="1 0 0" />
+        <joint name="fr_lower_arm_bushing_radial_h" class="front_bushing_radial" axis="0 1 0" />
+        <joint name="fr_lower_arm_bushing_radial_v" class="front_bushing_radial" axis="0 0 1" />
+        <joint name="fr_lower_arm" class="arm" axis="-1 0 0" range="-0.363683 0.347207" stiffness="114" damping="0.45" />
         <inertial pos="-0.17 -0.1859 -0.003" mass="2.16" fullinertia="0.0250271 0.0209527 0.0458286 0 0 -0.000401544" />
         <geom name="fr_lca_front_link" class="link" fromto="0 0 0 -0.17 -0.3718 -0.006" />
         <geom name="fr_lca_rear_link" class="link" fromto="-0.34 0 0 -0.17 -0.3718 -0.006" />
@@ -112,16 +143,26 @@
         </body>
       </body>
       <body name="fr_upper_arm" pos="1.132 -0.3929 -0.106">
-        <joint name="fr_upper_arm" class="arm" axis="-1 0 0" />
+        <joint name="fr_upper_arm_bushing_axial" class="front_bushing_axial" axis="1 0 0" />
+        <joint name="fr_upper_arm_bushing_radial_h" class="front_bushing_radial" axis="0 1 0" />
+        <joint name="fr_upper_arm_bushing_radial_v" class="front_bushing_radial" axis="0 0 1" />
+        <joint name="fr_upper_arm" class="arm" axis="-1 0 0" stiffness="114" damping="0.45" />
         <inertial pos="-0.14 -0.1208 0.01915" mass="1.44" fullinertia="0.00727265 0.00842819 0.0152566 -0.00057984 9.192e-05 0.00111039" />
         <geom name="fr_uca_front_link" class="link" fromto="0 0 0 -0.15 -0.2416 0.0383" />
         <geom name="fr_uca_rear_link" class="link" fromto="-0.26 0 0 -0.15 -0.2416 0.0383" />
         <site name="fr_upper_arm_ball" pos="-0.15 -0.2416 0.0383" />
       </body>
-      <site name="fr_coilover_chassis" pos="1.002 -0.526 -0.0491" />
+      <body name="fr_top_mount" pos="1.002 -0.526 -0.0491">
+        <joint name="fr_top_mount" class="front_top_mount" axis="0 0.139059 0.990284" springref="-0.00383235" />
+        <inertial pos="0 0 0" mass="1" diaginertia="0.001 0.001 0.001" />
+        <site name="fr_coilover_chassis" pos="0 0 0" />
+      </body>
       <site name="fr_sprung_imu" pos="1.002 -0.3177 -0.106" size="0.015" rgba="0 1 0 1" />
       <body name="rl_lower_arm" pos="-1.464 0.3102 -0.3682">
-        <joint name="rl_lower_arm" class="arm" axis="1 0 0" range="-0.368105 0.348883" />
+        <joint name="rl_lower_arm_bushing_axial" class="rear_bushing_axial" axis="1 0 0" />
+        <joint name="rl_lower_arm_bushing_radial_h" class="rear_bushing_radial" axis="0 -1 0" />
+        <joint name="rl_lower_arm_bushing_radial_v" class="rear_bushing_radial" axis="0 0 1" />
+        <joint name="rl_lower_arm" class="arm" axis="1 0 0" range="-0.368105 0.348883" stiffness="114" damping="0.45" />
         <inertial pos="-0.17 0.1824 -0.0094" mass="1.98" fullinertia="0.0221431 0.019259 0.0411588 0 0 0.00113161" />
         <geom name="rl_lca_front_link" class="link" fromto="0 0 0 -0.17 0.3648 -0.0188" />
         <geom name="rl_lca_rear_link" class="link" fromto="-0.34 0 0 -0.17 0.3648 -0.0188" />
@@ -143,7 +184,10 @@
         </body>
       </body>
       <body name="rl_upper_arm" pos="-1.504 0.3829 -0.102">
-        <joint name="rl_upper_arm" class="arm" axis="1 0 0" />
+        <joint name="rl_upper_arm_bushing_axial" class="rear_bushing_axial" axis="1 0 0" />
+        <joint name="rl_upper_arm_bushing_radial_h" class="rear_bushing_radial" axis="0 -1 0" />
+        <joint name="rl_upper_arm_bushing_radial_v" class="rear_bushing_radial" axis="0 0 1" />
+        <joint name="rl_upper_arm" class="arm" axis="1 0 0" stiffness="114" damping="0.45" />
         <inertial pos="-0.13 0.11855 0.0201" mass="1.32" fullinertia="0.00644605 0.00769824 0.0137043 0 0 -0.00104846" />
         <geom name="rl_uca_front_link" class="link" fromto="0 0 0 -0.13 0.2371 0.0402" />
         <geom name="rl_uca_rear_link" class="link" fromto="-0.26 0 0 -0.13 0.2371 0.0402" />
@@ -155,10 +199,17 @@
         <geom name="rl_tie_rod" class="link" fromto="0 0 0 0 0.3343 -0.0062" />
         <site name="rl_tie_rod_outer" pos="0 0.3343 -0.0062" />
       </body>
-      <site name="rl_coilover_chassis" pos="-1.634 0.5137 -0.0391" />
+      <body name="rl_top_mount" pos="-1.634 0.5137 -0.0391">
+        <joint name="rl_top_mount" class="rear_top_mount" axis="0 -0.139408 0.990235" springref="-0.00238713" />
+        <inertial pos="0 0 0" mass="1" diaginertia="0.001 0.001 0.001" />
+        <site name="rl_coilover_chassis" pos="0 0 0" />
+      </body>
       <site name="rl_sprung_imu" pos="-1.634 0.3102 -0.102" size="0.015" rgba="0 1 0 1" />
       <body name="rr_lower_arm" pos="-1.464 -0.3102 -0.3682">
-        <joint name="rr_lower_arm" class="arm" axis="-1 0 0" range="-0.368105 0.348883" />
+        <joint name="rr_lower_arm_bushing_axial" class="rear_bushing_axial" axis="1 0 0" />
+        <joint name="rr_lower_arm_bushing_radial_h" class="rear_bushing_radial" axis="0 1 0" />
+        <joint name="rr_lower_arm_bushing_radial_v" class="rear_bushing_radial" axis="0 0 1" />
+        <joint name="rr_lower_arm" class="arm" axis="-1 0 0" range="-0.368105 0.348883" stiffness="114" damping="0.45" />
         <inertial pos="-0.17 -0.1824 -0.0094" mass="1.98" fullinertia="0.0221431 0.019259 0.0411588 0 0 -0.00113161" />
         <geom name="rr_lca_front_link" class="link" fromto="0 0 0 -0.17 -0.3648 -0.0188" />
         <geom name="rr_lca_rear_link" class="link" fromto="-0.34 0 0 -0.17 -0.3648 -0.0188" />
@@ -180,7 +231,10 @@
         </body>
       </body>
       <body name="rr_upper_arm" pos="-1.504 -0.3829 -0.102">
-        <joint name="rr_upper_arm" class="arm" axis="-1 0 0" />
+        <joint name="rr_upper_arm_bushing_axial" class="rear_bushing_axial" axis="1 0 0" />
+        <joint name="rr_upper_arm_bushing_radial_h" class="rear_bushing_radial" axis="0 1 0" />
+        <joint name="rr_upper_arm_bushing_radial_v" class="rear_bushing_radial" axis="0 0 1" />
+        <joint name="rr_upper_arm" class="arm" axis="-1 0 0" stiffness="114" damping="0.45" />
         <inertial pos="-0.13 -0.11855 0.0201" mass="1.32" fullinertia="0.00644605 0.00769824 0.0137043 0 0 0.00104846" />
         <geom name="rr_uca_front_link" class="link" fromto="0 0 0 -0.13 -0.2371 0.0402" />
         <geom name="rr_uca_rear_link" class="link" fromto="-0.26 0 0 -0.13 -0.2371 0.0402" />
@@ -192,24 +246,28 @@
         <geom name="rr_tie_rod" class="link" fromto="0 0 0 0 -0.3343 -0.0062" />
         <site name="rr_tie_rod_outer" pos="0 -0.3343 -0.0062" />
       </body>
-      <site name="rr_coilover_chassis" pos="-1.634 -0.5137 -0.0391" />
+      <body name="rr_top_mount" pos="-1.634 -0.5137 -0.0391">
+        <joint name="rr_top_mount" class="rear_top_mount" axis="0 0.139408 0.990235" springref="-0.00238713" />
+        <inertial pos="0 0 0" mass="1" diaginertia="0.001 0.001 0.001" />
+        <site name="rr_coilover_chassis" pos="0 0 0" />
+      </body>
       <site name="rr_sprung_imu" pos="-1.634 -0.3102 -0.102" size="0.015" rgba="0 1 0 1" />
     </body>
   </worldbody>
   <tendon>
-    <spatial name="fl_coilover" class="coilover" stiffness="55600" springlength="0.42369" damping="3360">
+    <spatial name="fl_coilover" class="coilover" stiffness="55600" springlength="0.4234" damping="3360">
       <site site="fl_coilover_chassis" />
       <site site="fl_coilover_arm" />
     </spatial>
-    <spatial name="fr_coilover" class="coilover" stiffness="55600" springlength="0.42369" damping="3360">
+    <spatial name="fr_coilover" class="coilover" stiffness="55600" springlength="0.4234" damping="3360">
       <site site="fr_coilover_chassis" />
       <site site="fr_coilover_arm" />
     </spatial>
-    <spatial name="rl_coilover" class="coilover" stiffness="43600" springlength="0.4026" damping="2400">
+    <spatial name="rl_coilover" class="coilover" stiffness="43600" springlength="0.40205" damping="2400">
       <site site="rl_coilover_chassis" />
       <site site="rl_coilover_arm" />
     </spatial>
-    <spatial name="rr_coilover" class="coilover" stiffness="43600" springlength="0.4026" damping="2400">
+    <spatial name="rr_coilover" class="coilover" stiffness="43600" springlength="0.40205" damping="2400">
       <site site="rr_coilover_chassis" />
       <site site="rr_coilover_arm" />
     </spatial>
@@ -241,6 +299,8 @@
     <tendonpos name="fl_damper_length" tendon="fl_coilover" />
     <tendonvel name="fl_damper_velocity" tendon="fl_coilover" />
     <actuatorfrc name="fl_coilover_force" actuator="fl_coilover" />
+    <jointpos name="fl_top_mount_pos" joint="fl_top_mount" />
+    <jointvel name="fl_top_mount_vel" joint="fl_top_mount" />
     <jointvel name="fl_wheel_speed" joint="fl_wheel" />
     <jointpos name="fl_lower_arm_angle" joint="fl_lower_arm" />
     <framepos name="fl_wheel_pos" objtype="site" objname="fl_wheel_center" />
@@ -250,6 +310,8 @@
     <tendonpos name="fr_damper_length" tendon="fr_coilover" />
     <tendonvel name="fr_damper_velocity" tendon="fr_coilover" />
     <actuatorfrc name="fr_coilover_force" actuator="fr_coilover" />
+    <jointpos name="fr_top_mount_pos" joint="fr_top_mount" />
+    <jointvel name="fr_top_mount_vel" joint="fr_top_mount" />
     <jointvel name="fr_wheel_speed" joint="fr_wheel" />
     <jointpos name="fr_lower_arm_angle" joint="fr_lower_arm" />
     <framepos name="fr_wheel_pos" objtype="site" objname="fr_wheel_center" />
@@ -259,6 +321,8 @@
     <tendonpos name="rl_damper_length" tendon="rl_coilover" />
     <tendonvel name="rl_damper_velocity" tendon="rl_coilover" />
     <actuatorfrc name="rl_coilover_force" actuator="rl_coilover" />
+    <jointpos name="rl_top_mount_pos" joint="rl_top_mount" />
+    <jointvel name="rl_top_mount_vel" joint="rl_top_mount" />
     <jointvel name="rl_wheel_speed" joint="rl_wheel" />
     <jointpos name="rl_lower_arm_angle" joint="rl_lower_arm" />
     <framepos name="rl_wheel_pos" objtype="site" objname="rl_wheel_center" />
@@ -268,6 +332,8 @@
     <tendonpos name="rr_damper_length" tendon="rr_coilover" />
     <tendonvel name="rr_damper_velocity" tendon="rr_coilover" />
     <actuatorfrc name="rr_coilover_force" actuator="rr_coilover" />
+    <jointpos name="rr_top_mount_pos" joint="rr_top_mount" />
+    <jointvel name="rr_top_mount_vel" joint="rr_top_mount" />
     <jointvel name="rr_wheel_speed" joint="rr_wheel" />
     <jointpos name="rr_lower_arm_angle" joint="rr_lower_arm" />
     <framepos name="rr_wheel_pos" objtype="site" objname="rr_wheel_center" />

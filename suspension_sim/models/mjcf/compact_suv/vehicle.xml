@@ -33,12 +33,30 @@
       <default class="coilover">
         <tendon width="0.012" rgba="0.9 0.6 0.1 1" />
       </default>
+      <default class="front_bushing_radial">
+        <joint type="slide" stiffness="2.4e+06" damping="6000" armature="2.7019" />
+      </default>
+      <default class="front_bushing_axial">
+        <joint type="slide" stiffness="500000" damping="1200" armature="0.562895" />
+      </default>
+      <default class="front_top_mount">
+        <joint type="slide" stiffness="1.5e+06" damping="1500" armature="11.92" />
+      </default>
+      <default class="rear_bushing_radial">
+        <joint type="slide" stiffness="2.4e+06" damping="6000" armature="2.7019" />
+      </default>
+      <default class="rear_bushing_axial">
+        <joint type="slide" stiffness="500000" damping="1200" armature="0.562895" />
+      </default>
+      <default class="rear_top_mount">
+        <joint type="slide" stiffness="1.5e+06" damping="1500" armature="9.52" />
+      </default>
     </default>
   </default>
   <worldbody>
     <body name="chassis" pos="-1.111 0 0.65" childclass="compact_suv">
       <freejoint name="chassis_free" />
-      <inertial pos="-0.00108249 0 0.000421111" mass="1539.5" diaginertia="728 2780 2840" />
+      <inertial pos="-0.000475741 0 0.000682188" mass="1535.5" diaginertia="728 2780 2840" />
       <geom name="body" type="box" class="chassis" pos="-0.234 0 0" size="2.3 0.64925 0.1625" />
       <site name="imu" pos="0 0 0" size="0.02" rgba="0 1 0 1" />
       <body name="rack" pos="1.111 0 -0.4322">
@@ -59,7 +77,10 @@
         </body>
       </body>
       <body name="fl_lower_arm" pos="1.311 0.3156 -0.4684">
-        <joint name="fl_lower_arm" class="arm" axis="1 0 0" range="-0.383921 0.362312" />
+        <joint name="fl_lower_arm_bushing_axial" class="front_bushing_axial" axis="1 0 0" />
+        <joint name="fl_lower_arm_bushing_radial_h" class="front_bushing_radial" axis="0 -1 0" />
+        <joint name="fl_lower_arm_bushing_radial_v" class="front_bushing_radial" axis="0 0 1" />
+        <joint name="fl_lower_arm" class="arm" axis="1 0 0" range="-0.383921 0.362312" stiffness="114" damping="0.45" />
         <inertial pos="-0.2 0.1972 -0.00585" mass="2.7" fullinertia="0.0352027 0.0362036 0.0711719 0 0 0.00103826" />
         <geom name="fl_lca_front_link" class="link" fromto="0 0 0 -0.2 0.3944 -0.0117" />
         <geom name="fl_lca_rear_link" class="link" fromto="-0.4 0 0 -0.2 0.3944 -0.0117" />
@@ -81,16 +102,26 @@
         </body>
       </body>
       <body name="fl_upper_arm" pos="1.261 0.3986 -0.1701">
-        <joint name="fl_upper_arm" class="arm" axis="1 0 0" />
+        <joint name="fl_upper_arm_bushing_axial" class="front_bushing_axial" axis="1 0 0" />
+        <joint name="fl_upper_arm_bushing_radial_h" class="front_bushing_radial" axis="0 -1 0" />
+        <joint name="fl_upper_arm_bushing_radial_v" class="front_bushing_radial" axis="0 0 1" />
+        <joint name="fl_upper_arm" class="arm" axis="1 0 0" stiffness="114" damping="0.45" />
         <inertial pos="-0.16 0.1282 0.0177" mass="1.8" fullinertia="0.0101643 0.0138632 0.0235363 0.0007692 0.0001062 -0.00136148" />
         <geom name="fl_uca_front_link" class="link" fromto="0 0 0 -0.17 0.2564 0.0354" />
         <geom name="fl_uca_rear_link" class="link" fromto="-0.3 0 0 -0.17 0.2564 0.0354" />
         <site name="fl_upper_arm_ball" pos="-0.17 0.2564 0.0354" />
       </body>
-      <site name="fl_coilover_chassis" pos="1.111 0.5351 -0.1048" />
+      <body name="fl_top_mount" pos="1.111 0.5351 -0.1048">
+        <joint name="fl_top_mount" class="front_top_mount" axis="0 -0.139141 0.990273" springref="-0.0045677" />
+        <inertial pos="0 0 0" mass="1" diaginertia="0.001 0.001 0.001" />
+        <site name="fl_coilover_chassis" pos="0 0 0" />
+      </body>
       <site name="fl_sprung_imu" pos="1.111 0.3156 -0.1701" size="0.015" rgba="0 1 0 1" />
       <body name="fr_lower_arm" pos="1.311 -0.3156 -0.4684">
-        <joint name="fr_lower_arm" class="arm" axis="-1 0 0" range="-0.383921 0.362312" />
+        <joint name="fr_lower_arm_bushing_axial" class="front_bushing_axial" axis="1 0 0" />
+        <joint name="fr_lower_arm_bushing_radial_h" class="front_bushing_radial" axis="0 1 0" />
+        <joint name="fr_lower_arm_bushing_radial_v" class="front_bushing_radial" axis="0 0 1" />
+        <joint name="fr_lower_arm" class="arm" axis="-1 0 0" range="-0.383921 0.362312" stiffness="114" damping="0.45" />
         <inertial pos="-0.2 -0.1972 -0.00585" mass="2.7" fullinertia="0.0352027 0.0362036 0.0711719 0 0 -0.00103826" />
         <geom name="fr_lca_front_link" class="link" fromto="0 0 0 -0.2 -0.3944 -0.0117" />
         <geom name="fr_lca_rear_link" class="link" fromto="-0.4 0 0 -0.2 -0.3944 -0.0117" />
@@ -112,16 +143,26 @@
         </body>
       </body>
       <body name="fr_upper_arm" pos="1.261 -0.3986 -0.1701">
-        <joint name="fr_upper_arm" class="arm" axis="-1 0 0" />
+        <joint name="fr_upper_arm_bushing_axial" class="front_bushing_axial" axis="1 0 0" />
+        <joint name="fr_upper_arm_bushing_radial_h" class="front_bushing_radial" axis="0 1 0" />
+        <joint name="fr_upper_arm_bushing_radial_v" class="front_bushing_radial" axis="0 0 1" />
+        <joint name="fr_upper_arm" class="arm" axis="-1 0 0" stiffness="114" damping="0.45" />
         <inertial pos="-0.16 -0.1282 0.0177" mass="1.8" fullinertia="0.0101643 0.0138632 0.0235363 -0.0007692 0.0001062 0.00136148" />
         <geom name="fr_uca_front_link" class="link" fromto="0 0 0 -0.17 -0.2564 0.0354" />
         <geom name="fr_uca_rear_link" class="link" fromto="-0.3 0 0 -0.17 -0.2564 0.0354" />
         <site name="fr_upper_arm_ball" pos="-0.17 -0.2564 0.0354" />
       </body>
-      <site name="fr_coilover_chassis" pos="1.111 -0.5351 -0.1048" />
+      <body name="fr_top_mount" pos="1.111 -0.5351 -0.1048">
+        <joint name="fr_top_mount" class="front_top_mount" axis="0 0.139141 0.990273" springref="-0.0045677" />
+        <inertial pos="0 0 0" mass="1" diaginertia="0.001 0.001 0.001" />
+        <site name="fr_coilover_chassis" pos="0 0 0" />
+      </body>
       <site name="fr_sprung_imu" pos="1.111 -0.3156 -0.1701" size="0.015" rgba="0 1 0 1" />
       <body name="rl_lower_arm" pos="-1.379 0.3232 -0.4488">
-        <joint name="rl_lower_arm" class="arm" axis="1 0 0" range="-0.373632 0.350859" />
+        <joint name="rl_lower_arm_bushing_axial" class="rear_bushing_axial" axis="1 0 0" />
+        <joint name="rl_lower_arm_bushing_radial_h" class="rear_bushing_radial" axis="0 -1 0" />
+        <joint name="rl_lower_arm_bushing_radial_v" class="rear_bushing_radial" axis="0 0 1" />
+        <joint name="rl_lower_arm" class="arm" axis="1 0 0" range="-0.373632 0.350859" stiffness="114" damping="0.45" />
         <inertial pos="-0.2 0.2009 -0.01295" mass="2.52" fullinertia="0.0342052 0.0339022 0.0676644 0 0 0.00218539" />
         <geom name="rl_lca_front_link" class="link" fromto="0 0 0 -0.2 0.4018 -0.0259" />
         <geom name="rl_lca_rear_link" class="link" fromto="-0.4 0 0 -0.2 0.4018 -0.0259" />
@@ -143,7 +184,10 @@
         </body>
       </body>
       <body name="rl_upper_arm" pos="-1.429 0.4088 -0.1665">
-        <joint name="rl_upper_arm" class="arm" axis="1 0 0" />
+        <joint name="rl_upper_arm_bushing_axial" class="rear_bushing_axial" axis="1 0 0" />
+        <joint name="rl_upper_arm_bushing_radial_h" class="rear_bushing_radial" axis="0 -1 0" />
+        <joint name="rl_upper_arm_bushing_radial_v" class="rear_bushing_radial" axis="0 0 1" />
+        <joint name="rl_upper_arm" class="arm" axis="1 0 0" stiffness="114" damping="0.45" />
         <inertial pos="-0.15 0.1306 0.0186" mass="1.68" fullinertia="0.00985282 0.0129013 0.0222591 0 0 -0.00136033" />
         <geom name="rl_uca_front_link" class="link" fromto="0 0 0 -0.15 0.2612 0.0372" />
         <geom name="rl_uca_rear_link" class="link" fromto="-0.3 0 0 -0.15 0.2612 0.0372" />
@@ -155,10 +199,17 @@
         <geom name="rl_tie_rod" class="link" fromto="0 0 0 0 0.374 -0.0131" />
         <site name="rl_tie_rod_outer" pos="0 0.374 -0.0131" />
       </body>
-      <site name="rl_coilover_chassis" pos="-1.579 0.5477 -0.0948" />
+      <body name="rl_top_mount" pos="-1.579 0.5477 -0.0948">
+        <joint name="rl_top_mount" class="rear_top_mount" axis="0 -0.139141 0.990273" springref="-0.00325931" />
+        <inertial pos="0 0 0" mass="1" diaginertia="0.001 0.001 0.001" />
+        <site name="rl_coilover_chassis" pos="0 0 0" />
+      </body>
       <site name="rl_sprung_imu" pos="-1.579 0.3232 -0.1665" size="0.015" rgba="0 1 0 1" />
       <body name="rr_lower_arm" pos="-1.379 -0.3232 -0.4488">
-        <joint name="rr_lower_arm" class="arm" axis="-1 0 0" range="-0.373632 0.350859" />
+        <joint name="rr_lower_arm_bushing_axial" class="rear_bushing_axial" axis="1 0 0" />
+        <joint name="rr_lower_arm_bushing_radial_h" class="rear_bushing_radial" axis="0 1 0" />
+        <joint name="rr_lower_arm_bushing_radial_v" class="rear_bushing_radial" axis="0 0 1" />
+        <joint name="rr_lower_arm" class="arm" axis="-1 0 0" range="-0.373632 0.350859" stiffness="114" damping="0.45" />
         <inertial pos="-0.2 -0.2009 -0.01295" mass="2.52" fullinertia="0.0342052 0.0339022 0.0676644 0 0 -0.00218539" />
         <geom name="rr_lca_front_link" class="link" fromto="0 0 0 -0.2 -0.4018 -0.0259" />
         <geom name="rr_lca_rear_link" class="link" fromto="-0.4 0 0 -0.2 -0.4018 -0.0259" />
@@ -180,7 +231,10 @@
         </body>
       </body>
       <body name="rr_upper_arm" pos="-1.429 -0.4088 -0.1665">
-        <joint name="rr_upper_arm" class="arm" axis="-1 0 0" />
+        <joint name="rr_upper_arm_bushing_axial" class="rear_bushing_axial" axis="1 0 0" />
+        <joint name="rr_upper_arm_bushing_radial_h" class="rear_bushing_radial" axis="0 1 0" />
+        <joint name="rr_upper_arm_bushing_radial_v" class="rear_bushing_radial" axis="0 0 1" />
+        <joint name="rr_upper_arm" class="arm" axis="-1 0 0" stiffness="114" damping="0.45" />
         <inertial pos="-0.15 -0.1306 0.0186" mass="1.68" fullinertia="0.00985282 0.0129013 0.0222591 0 0 0.00136033" />
         <geom name="rr_uca_front_link" class="link" fromto="0 0 0 -0.15 -0.2612 0.0372" />
         <geom name="rr_uca_rear_link" class="link" fromto="-0.3 0 0 -0.15 -0.2612 0.0372" />
@@ -192,24 +246,28 @@
         <geom name="rr_tie_rod" class="link" fromto="0 0 0 0 -0.374 -0.0131" />
         <site name="rr_tie_rod_outer" pos="0 -0.374 -0.0131" />
       </body>
-      <site name="rr_coilover_chassis" pos="-1.579 -0.5477 -0.0948" />
+      <body name="rr_top_mount" pos="-1.579 -0.5477 -0.0948">
+        <joint name="rr_top_mount" class="rear_top_mount" axis="0 0.139141 0.990273" springref="-0.00325931" />
+        <inertial pos="0 0 0" mass="1" diaginertia="0.001 0.001 0.001" />
+        <site name="rr_coilover_chassis" pos="0 0 0" />
+      </body>
       <site name="rr_sprung_imu" pos="-1.579 -0.3232 -0.1665" size="0.015" rgba="0 1 0 1" />
     </body>
   </worldbody>
   <tendon>
-    <spatial name="fl_coilover" class="coilover" stiffness="67800" springlength="0.45143" damping="4040">
+    <spatial name="fl_coilover" class="coilover" stiffness="67800" springlength="0.45106" damping="4040">
       <site site="fl_coilover_chassis" />
       <site site="fl_coilover_arm" />
     </spatial>
-    <spatial name="fr_coilover" class="coilover" stiffness="67800" springlength="0.45143" damping="4040">
+    <spatial name="fr_coilover" class="coilover" stiffness="67800" springlength="0.45106" damping="4040">
       <site site="fr_coilover_chassis" />
       <site site="fr_coilover_arm" />
     </spatial>
-    <spatial name="rl_coilover" class="coilover" stiffness="61500" springlength="0.4301" damping="3300">
+    <spatial name="rl_coilover" class="coilover" stiffness="61500" springlength="0.4295" damping="3300">
       <site site="rl_coilover_chassis" />
       <site site="rl_coilover_arm" />
     </spatial>
-    <spatial name="rr_coilover" class="coilover" stiffness="61500" springlength="0.4301" damping="3300">
+    <spatial name="rr_coilover" class="coilover" stiffness="61500" springlength="0.4295" damping="3300">
       <site site="rr_coilover_chassis" />
       <site site="rr_coilover_arm" />
     </spatial>
@@ -243,6 +301,8 @@
     <tendonpos name="fl_damper_length" tendon="fl_coilover" />
     <tendonvel name="fl_damper_velocity" tendon="fl_coilover" />
     <actuatorfrc name="fl_coilover_force" actuator="fl_coilover" />
+    <jointpos name="fl_top_mount_pos" joint="fl_top_mount" />
+    <jointvel name="fl_top_mount_vel" joint="fl_top_mount" />
     <jointvel name="fl_wheel_speed" joint="fl_wheel" />
     <jointpos name="fl_lower_arm_angle" joint="fl_lower_arm" />
     <framepos name="fl_wheel_pos" objtype="site" objname="fl_wheel_center" />
@@ -252,6 +312,8 @@
     <tendonpos name="fr_damper_length" tendon="fr_coilover" />
     <tendonvel name="fr_damper_velocity" tendon="fr_coilover" />
     <actuatorfrc name="fr_coilover_force" actuator="fr_coilover" />
+    <jointpos name="fr_top_mount_pos" joint="fr_top_mount" />
+    <jointvel name="fr_top_mount_vel" joint="fr_top_mount" />
     <jointvel name="fr_wheel_speed" joint="fr_wheel" />
     <jointpos name="fr_lower_arm_angle" joint="fr_lower_arm" />
     <framepos name="fr_wheel_pos" objtype="site" objname="fr_wheel_center" />
@@ -261,6 +323,8 @@
     <tendonpos name="rl_damper_length" tendon="rl_coilover" />
     <tendonvel name="rl_damper_velocity" tendon="rl_coilover" />
     <actuatorfrc name="rl_coilover_force" actuator="rl_coilover" />
+    <jointpos name="rl_top_mount_pos" joint="rl_top_mount" />
+    <jointvel name="rl_top_mount_vel" joint="rl_top_mount" />
     <jointvel name="rl_wheel_speed" joint="rl_wheel" />
     <jointpos name="rl_lower_arm_angle" joint="rl_lower_arm" />
     <framepos name="rl_wheel_pos" objtype="site" objname="rl_wheel_center" />
@@ -270,6 +334,8 @@
     <tendonpos name="rr_damper_length" tendon="rr_coilover" />
     <tendonvel name="rr_damper_velocity" tendon="rr_coilover" />
     <actuatorfrc name="rr_coilover_force" actuator="rr_coilover" />
+    <jointpos name="rr_top_mount_pos" joint="rr_top_mount" />
+    <jointvel name="rr_top_mount_vel" joint="rr_top_mount" />
     <jointvel name="rr_wheel_speed" joint="rr_wheel" />
     <jointpos name="rr_lower_arm_angle" joint="rr_lower_arm" />
     <framepos name="rr_wheel_pos" objtype="site" objname="rr_wheel_center" />

@@ -33,12 +33,30 @@
       <default class="coilover">
         <tendon width="0.012" rgba="0.9 0.6 0.1 1" />
       </default>
+      <default class="front_bushing_radial">
+        <joint type="slide" stiffness="2.4e+06" damping="6000" armature="2.7019" />
+      </default>
+      <default class="front_bushing_axial">
+        <joint type="slide" stiffness="500000" damping="1200" armature="0.562895" />
+      </default>
+      <default class="front_top_mount">
+        <joint type="slide" stiffness="1.5e+06" damping="1500" armature="10.72" />
+      </default>
+      <default class="rear_bushing_radial">
+        <joint type="slide" stiffness="2.4e+06" damping="6000" armature="2.7019" />
+      </default>
+      <default class="rear_bushing_axial">
+        <joint type="slide" stiffness="500000" damping="1200" armature="0.562895" />
+      </default>
+      <default class="rear_top_mount">
+        <joint type="slide" stiffness="1.5e+06" damping="1500" armature="11.24" />
+      </default>
     </default>
   </default>
   <worldbody>
     <body name="chassis" pos="-1.426 0 0.55" childclass="large_sedan">
       <freejoint name="chassis_free" />
-      <inertial pos="-0.00133396 0 0.000344341" mass="1603.5" diaginertia="679 3190 3350" />
+      <inertial pos="-0.00121475 0 0.000480244" mass="1599.5" diaginertia="679 3190 3350" />
       <geom name="body" type="box" class="chassis" pos="-0.049 0 0" size="2.4675 0.6538 0.1375" />
       <site name="imu" pos="0 0 0" size="0.02" rgba="0 1 0 1" />
       <body name="rack" pos="1.426 0 -0.3681">
@@ -59,7 +77,10 @@
         </body>
       </body>
       <body name="fl_lower_arm" pos="1.596 0.3336 -0.4045">
-        <joint name="fl_lower_arm" class="arm" axis="1 0 0" range="-0.348755 0.335346" />
+        <joint name="fl_lower_arm_bushing_axial" class="front_bushing_axial" axis="1 0 0" />
+        <joint name="fl_lower_arm_bushing_radial_h" class="front_bushing_radial" axis="0 -1 0" />
+        <joint name="fl_lower_arm_bushing_radial_v" class="front_bushing_radial" axis="0 0 1" />
+        <joint name="fl_lower_arm" class="arm" axis="1 0 0" range="-0.348755 0.335346" stiffness="114" damping="0.45" />
         <inertial pos="-0.17 0.1932 -0.00285" mass="2.7" fullinertia="0.0337737 0.0261901 0.0597764 0 0 0.000495558" />
         <geom name="fl_lca_front_link" class="link" fromto="0 0 0 -0.17 0.3864 -0.0057" />
         <geom name="fl_lca_rear_link" class="link" fromto="-0.34 0 0 -0.17 0.3864 -0.0057" />
@@ -81,16 +102,26 @@
         </body>
       </body>
       <body name="fl_upper_arm" pos="1.556 0.4138 -0.0875">
-        <joint name="fl_upper_arm" class="arm" axis="1 0 0" />
+        <joint name="fl_upper_arm_bushing_axial" class="front_bushing_axial" axis="1 0 0" />
+        <joint name="fl_upper_arm_bushing_radial_h" class="front_bushing_radial" axis="0 -1 0" />
+        <joint name="fl_upper_arm_bushing_radial_v" class="front_bushing_radial" axis="0 0 1" />
+        <joint name="fl_upper_arm" class="arm" axis="1 0 0" stiffness="114" damping="0.45" />
         <inertial pos="-0.141 0.1256 0.02155" mass="1.8" fullinertia="0.00985906 0.0106064 0.019793 0.00082896 0.00014223 -0.00162401" />
         <geom name="fl_uca_front_link" class="link" fromto="0 0 0 -0.152 0.2512 0.0431" />
         <geom name="fl_uca_rear_link" class="link" fromto="-0.26 0 0 -0.152 0.2512 0.0431" />
         <site name="fl_upper_arm_ball" pos="-0.152 0.2512 0.0431" />
       </body>
-      <site name="fl_coilover_chassis" pos="1.426 0.5504 -0.0566" />
+      <body name="fl_top_mount" pos="1.426 0.5504 -0.0566">
+        <joint name="fl_top_mount" class="front_top_mount" axis="0 -0.139385 0.990238" springref="-0.00417551" />
+        <inertial pos="0 0 0" mass="1" diaginertia="0.001 0.001 0.001" />
+        <site name="fl_coilover_chassis" pos="0 0 0" />
+      </body>
       <site name="fl_sprung_imu" pos="1.426 0.3336 -0.0875" size="0.015" rgba="0 1 0 1" />
       <body name="fr_lower_arm" pos="1.596 -0.3336 -0.4045">
-        <joint name="fr_lower_arm" class="arm" axis="-1 0 0" range="-0.348755 0.335346" />
+        <joint name="fr_lower_arm_bushing_axial" class="front_bushing_axial" axis="1 0 0" />
+        <joint name="fr_lower_arm_bushing_radial_h" class="front_bushing_radial" axis="0 1 0" />
+        <joint name="fr_lower_arm_bushing_radial_v" class="front_bushing_radial" axis="0 0 1" />
+        <joint name="fr_lower_arm" class="arm" axis="-1 0 0" range="-0.348755 0.335346" stiffness="114" damping="0.45" />
         <inertial pos="-0.17 -0.1932 -0.00285" mass="2.7" fullinertia="0.0337737 0.0261901 0.0597764 0 0 -0.000495558" />
         <geom name="fr_lca_front_link" class="link" fromto="0 0 0 -0.17 -0.3864 -0.0057" />
         <geom name="fr_lca_rear_link" class="link" fromto="-0.34 0 0 -0.17 -0.3864 -0.0057" />
@@ -112,16 +143,26 @@
         </body>
       </body>
       <body name="fr_upper_arm" pos="1.556 -0.4138 -0.0875">
-        <joint name="fr_upper_arm" class="arm" axis="-1 0 0" />
+        <joint name="fr_upper_arm_bushing_axial" class="front_bushing_axial" axis="1 0 0" />
+        <joint name="fr_upper_arm_bushing_radial_h" class="front_bushing_radial" axis="0 1 0" />
+        <joint name="fr_upper_arm_bushing_radial_v" class="front_bushing_radial" axis="0 0 1" />
+        <joint name="fr_upper_arm" class="arm" axis="-1 0 0" stiffness="114" damping="0.45" />
         <inertial pos="-0.141 -0.1256 0.02155" mass="1.8" fullinertia="0.00985906 0.0106064 0.019793 -0.00082896 0.00014223 0.00162401" />
         <geom name="fr_uca_front_link" class="link" fromto="0 0 0 -0.152 -0.2512 0.0431" />
         <geom name="fr_uca_rear_link" class="link" fromto="-0.26 0 0 -0.152 -0.2512 0.0431" />
         <site name="fr_upper_arm_ball" pos="-0.152 -0.2512 0.0431" />
       </body>
-      <site name="fr_coilover_chassis" pos="1.426 -0.5504 -0.0566" />
+      <body name="fr_top_mount" pos="1.426 -0.5504 -0.0566">
+        <joint name="fr_top_mount" class="front_top_mount" axis="0 0.139385 0.990238" springref="-0.00417551" />
+        <inertial pos="0 0 0" mass="1" diaginertia="0.001 0.001 0.001" />
+        <site name="fr_coilover_chassis" pos="0 0 0" />
+      </body>
       <site name="fr_sprung_imu" pos="1.426 -0.3336 -0.0875" size="0.015" rgba="0 1 0 1" />
       <body name="rl_lower_arm" pos="-1.354 0.3388 -0.3903">
-        <joint name="rl_lower_arm" class="arm" axis="1 0 0" range="-0.34173 0.326915" />
+        <joint name="rl_lower_arm_bushing_axial" class="rear_bushing_axial" axis="1 0 0" />
+        <joint name="rl_lower_arm_bushing_radial_h" class="rear_bushing_radial" axis="0 -1 0" />
+        <joint name="rl_lower_arm_bushing_radial_v" class="rear_bushing_radial" axis="0 0 1" />
+        <joint name="rl_lower_arm" class="arm" axis="1 0 0" range="-0.34173 0.326915" stiffness="114" damping="0.45" />
         <inertial pos="-0.17 0.1956 -0.0095" mass="2.7" fullinertia="0.0346874 0.026264 0.0606162 0 0 0.00167238" />
         <geom name="rl_lca_front_link" class="link" fromto="0 0 0 -0.17 0.3912 -0.019" />
         <geom name="rl_lca_rear_link" class="link" fromto="-0.34 0 0 -0.17 0.3912 -0.019" />
@@ -143,7 +184,10 @@
         </body>
       </body>
       <body name="rl_upper_arm" pos="-1.394 0.4207 -0.0904">
-        <joint name="rl_upper_arm" class="arm" axis="1 0 0" />
+        <joint name="rl_upper_arm_bushing_axial" class="rear_bushing_axial" axis="1 0 0" />
+        <joint name="rl_upper_arm_bushing_radial_h" class="rear_bushing_radial" axis="0 -1 0" />
+        <joint name="rl_upper_arm_bushing_radial_v" class="rear_bushing_radial" axis="0 0 1" />
+        <joint name="rl_upper_arm" class="arm" axis="1 0 0" stiffness="114" damping="0.45" />
         <inertial pos="-0.13 0.12715 0.02345" mass="1.8" fullinertia="0.0101454 0.0105851 0.0199555 0 0 -0.001789" />
         <geom name="rl_uca_front_link" class="link" fromto="0 0 0 -0.13 0.2543 0.0469" />
         <geom name="rl_uca_rear_link" class="link" fromto="-0.26 0 0 -0.13 0.2543 0.0469" />
@@ -155,10 +199,17 @@
         <geom name="rl_tie_rod" class="link" fromto="0 0 0 0 0.361 -0.0063" />
         <site name="rl_tie_rod_outer" pos="0 0.361 -0.0063" />
       </body>
-      <site name="rl_coilover_chassis" pos="-1.524 0.5589 -0.0514" />
+      <body name="rl_top_mount" pos="-1.524 0.5589 -0.0514">
+        <joint name="rl_top_mount" class="rear_top_mount" axis="0 -0.139088 0.99028" springref="-0.00396299" />
+        <inertial pos="0 0 0" mass="1" diaginertia="0.001 0.001 0.001" />
+        <site name="rl_coilover_chassis" pos="0 0 0" />
+      </body>
       <site name="rl_sprung_imu" pos="-1.524 0.3388 -0.0904" size="0.015" rgba="0 1 0 1" />
       <body name="rr_lower_arm" pos="-1.354 -0.3388 -0.3903">
-        <joint name="rr_lower_arm" class="arm" axis="-1 0 0" range="-0.34173 0.326915" />
+        <joint name="rr_lower_arm_bushing_axial" class="rear_bushing_axial" axis="1 0 0" />
+        <joint name="rr_lower_arm_bushing_radial_h" class="rear_bushing_radial" axis="0 1 0" />
+        <joint name="rr_lower_arm_bushing_radial_v" class="rear_bushing_radial" axis="0 0 1" />
+        <joint name="rr_lower_arm" class="arm" axis="-1 0 0" range="-0.34173 0.326915" stiffness="114" damping="0.45" />
         <inertial pos="-0.17 -0.1956 -0.0095" mass="2.7" fullinertia="0.0346874 0.026264 0.0606162 0 0 -0.00167238" />
         <geom name="rr_lca_front_link" class="link" fromto="0 0 0 -0.17 -0.3912 -0.019" />
         <geom name="rr_lca_rear_link" class="link" fromto="-0.34 0 0 -0.17 -0.3912 -0.019" />
@@ -180,7 +231,10 @@
         </body>
       </body>
       <body name="rr_upper_arm" pos="-1.394 -0.4207 -0.0904">
-        <joint name="rr_upper_arm" class="arm" axis="-1 0 0" />
+        <joint name="rr_upper_arm_bushing_axial" class="rear_bushing_axial" axis="1 0 0" />
+        <joint name="rr_upper_arm_bushing_radial_h" class="rear_bushing_radial" axis="0 1 0" />
+        <joint name="rr_upper_arm_bushing_radial_v" class="rear_bushing_radial" axis="0 0 1" />
+        <joint name="rr_upper_arm" class="arm" axis="-1 0 0" stiffness="114" damping="0.45" />
         <inertial pos="-0.13 -0.12715 0.02345" mass="1.8" fullinertia="0.0101454 0.0105851 0.0199555 0 0 0.001789" />
         <geom name="rr_uca_front_link" class="link" fromto="0 0 0 -0.13 -0.2543 0.0469" />
         <geom name="rr_uca_rear_link" class="link" fromto="-0.26 0 0 -0.13 -0.2543 0.0469" />
@@ -192,24 +246,28 @@
         <geom name="rr_tie_rod" class="link" fromto="0 0 0 0 -0.361 -0.0063" />
         <site name="rr_tie_rod_outer" pos="0 -0.361 -0.0063" />
       </body>
-      <site name="rr_coilover_chassis" pos="-1.524 -0.5589 -0.0514" />
+      <body name="rr_top_mount" pos="-1.524 -0.5589 -0.0514">
+        <joint name="rr_top_mount" class="rear_top_mount" axis="0 0.139088 0.99028" springref="-0.00396299" />
+        <inertial pos="0 0 0" mass="1" diaginertia="0.001 0.001 0.001" />
+        <site name="rr_coilover_chassis" pos="0 0 0" />
+      </body>
       <site name="rr_sprung_imu" pos="-1.524 -0.3388 -0.0904" size="0.015" rgba="0 1 0 1" />
     </body>
   </worldbody>
   <tendon>
-    <spatial name="fl_coilover" class="coilover" stiffness="60300" springlength="0.43413" damping="3960">
+    <spatial name="fl_coilover" class="coilover" stiffness="60300" springlength="0.43389" damping="3960">
       <site site="fl_coilover_chassis" />
       <site site="fl_coilover_arm" />
     </spatial>
-    <spatial name="fr_coilover" class="coilover" stiffness="60300" springlength="0.43413" damping="3960">
+    <spatial name="fr_coilover" class="coilover" stiffness="60300" springlength="0.43389" damping="3960">
       <site site="fr_coilover_chassis" />
       <site site="fr_coilover_arm" />
     </spatial>
-    <spatial name="rl_coilover" class="coilover" stiffness="68800" springlength="0.41682" damping="4120">
+    <spatial name="rl_coilover" class="coilover" stiffness="68800" springlength="0.41641" damping="4120">
       <site site="rl_coilover_chassis" />
       <site site="rl_coilover_arm" />
     </spatial>
-    <spatial name="rr_coilover" class="coilover" stiffness="68800" springlength="0.41682" damping="4120">
+    <spatial name="rr_coilover" class="coilover" stiffness="68800" springlength="0.41641" damping="4120">
       <site site="rr_coilover_chassis" />
       <site site="rr_coilover_arm" />
     </spatial>
@@ -241,6 +299,8 @@
     <tendonpos name="fl_damper_length" tendon="fl_coilover" />
     <tendonvel name="fl_damper_velocity" tendon="fl_coilover" />
     <actuatorfrc name="fl_coilover_force" actuator="fl_coilover" />
+    <jointpos name="fl_top_mount_pos" joint="fl_top_mount" />
+    <jointvel name="fl_top_mount_vel" joint="fl_top_mount" />
     <jointvel name="fl_wheel_speed" joint="fl_wheel" />
     <jointpos name="fl_lower_arm_angle" joint="fl_lower_arm" />
     <framepos name="fl_wheel_pos" objtype="site" objname="fl_wheel_center" />
@@ -250,6 +310,8 @@
     <tendonpos name="fr_damper_length" tendon="fr_coilover" />
     <tendonvel name="fr_damper_velocity" tendon="fr_coilover" />
     <actuatorfrc name="fr_coilover_force" actuator="fr_coilover" />
+    <jointpos name="fr_top_mount_pos" joint="fr_top_mount" />
+    <jointvel name="fr_top_mount_vel" joint="fr_top_mount" />
     <jointvel name="fr_wheel_speed" joint="fr_wheel" />
     <jointpos name="fr_lower_arm_angle" joint="fr_lower_arm" />
     <framepos name="fr_wheel_pos" objtype="site" objname="fr_wheel_center" />
@@ -259,6 +321,8 @@
     <tendonpos name="rl_damper_length" tendon="rl_coilover" />
     <tendonvel name="rl_damper_velocity" tendon="rl_coilover" />
     <actuatorfrc name="rl_coilover_force" actuator="rl_coilover" />
+    <jointpos name="rl_top_mount_pos" joint="rl_top_mount" />
+    <jointvel name="rl_top_mount_vel" joint="rl_top_mount" />
     <jointvel name="rl_wheel_speed" joint="rl_wheel" />
     <jointpos name="rl_lower_arm_angle" joint="rl_lower_arm" />
     <framepos name="rl_wheel_pos" objtype="site" objname="rl_wheel_center" />
@@ -268,6 +332,8 @@
     <tendonpos name="rr_damper_length" tendon="rr_coilover" />
     <tendonvel name="rr_damper_velocity" tendon="rr_coilover" />
     <actuatorfrc name="rr_coilover_force" actuator="rr_coilover" />
+    <jointpos name="rr_top_mount_pos" joint="rr_top_mount" />
+    <jointvel name="rr_top_mount_vel" joint="rr_top_mount" />
     <jointvel name="rr_wheel_speed" joint="rr_wheel" />
     <jointpos name="rr_lower_arm_angle" joint="rr_lower_arm" />
     <framepos name="rr_wheel_pos" objtype="site" objname="rr_wheel_center" />

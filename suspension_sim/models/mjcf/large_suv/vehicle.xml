@@ -33,12 +33,30 @@
       <default class="coilover">
         <tendon width="0.012" rgba="0.9 0.6 0.1 1" />
       </default>
+      <default class="front_bushing_radial">
+        <joint type="slide" stiffness="3.6e+06" damping="9000" armature="4.05285" />
+      </default>
+      <default class="front_bushing_axial">
+        <joint type="slide" stiffness="800000" damping="2000" armature="0.900633" />
+      </default>
+      <default class="front_top_mount">
+        <joint type="slide" stiffness="2e+06" damping="2000" armature="16.28" />
+      </default>
+      <default class="rear_bushing_radial">
+        <joint type="slide" stiffness="3.6e+06" damping="9000" armature="4.05285" />
+      </default>
+      <default class="rear_bushing_axial">
+        <joint type="slide" stiffness="800000" damping="2000" armature="0.900633" />
+      </default>
+      <default class="rear_top_mount">
+        <joint type="slide" stiffness="2e+06" damping="2000" armature="16.6" />
+      </default>
     </default>
   </default>
   <worldbody>
     <body name="chassis" pos="-1.399 0 0.74" childclass="large_suv">
       <freejoint name="chassis_free" />
-      <inertial pos="-0.000884137 0 0.000308153" mass="2373.5" diaginertia="1380 5480 5530" />
+      <inertial pos="-0.00071513 0 0.000523148" mass="2369.5" diaginertia="1380 5480 5530" />
       <geom name="body" type="box" class="chassis" pos="-0.101 0 0" size="2.6 0.7 0.185" />
       <site name="imu" pos="0 0 0" size="0.02" rgba="0 1 0 1" />
       <body name="rack" pos="1.399 0 -0.4876">
@@ -59,7 +77,10 @@
         </body>
       </body>
       <body name="fl_lower_arm" pos="1.599 0.33 -0.5236">
-        <joint name="fl_lower_arm" class="arm" axis="1 0 0" range="-0.354396 0.336947" />
+        <joint name="fl_lower_arm_bushing_axial" class="front_bushing_axial" axis="1 0 0" />
+        <joint name="fl_lower_arm_bushing_radial_h" class="front_bushing_radial" axis="0 -1 0" />
+        <joint name="fl_lower_arm_bushing_radial_v" class="front_bushing_radial" axis="0 0 1" />
+        <joint name="fl_lower_arm" class="arm" axis="1 0 0" range="-0.354396 0.336947" stiffness="172" damping="0.75" />
         <inertial pos="-0.2 0.2125 -0.00645" mass="4.2" fullinertia="0.0635458 0.056327 0.119488 0 0 0.00191888" />
         <geom name="fl_lca_front_link" class="link" fromto="0 0 0 -0.2 0.425 -0.0129" />
         <geom name="fl_lca_rear_link" class="link" fromto="-0.4 0 0 -0.2 0.425 -0.0129" />
@@ -81,16 +102,26 @@
         </body>
       </body>
       <body name="fl_upper_arm" pos="1.549 0.4237 -0.2091">
-        <joint name="fl_upper_arm" class="arm" axis="1 0 0" />
+        <joint name="fl_upper_arm_bushing_axial" class="front_bushing_axial" axis="1 0 0" />
+        <joint name="fl_upper_arm_bushing_radial_h" class="front_bushing_radial" axis="0 -1 0" />
+        <joint name="fl_upper_arm_bushing_radial_v" class="front_bushing_radial" axis="0 0 1" />
+        <joint name="fl_upper_arm" class="arm" axis="1 0 0" stiffness="172" damping="0.75" />
         <inertial pos="-0.1625 0.13815 0.0192" mass="2.8" fullinertia="0.0183363 0.0216691 0.0391381 0.00161175 0.000224 -0.00247565" />
         <geom name="fl_uca_front_link" class="link" fromto="0 0 0 -0.175 0.2763 0.0384" />
         <geom name="fl_uca_rear_link" class="link" fromto="-0.3 0 0 -0.175 0.2763 0.0384" />
         <site name="fl_upper_arm_ball" pos="-0.175 0.2763 0.0384" />
       </body>
-      <site name="fl_coilover_chassis" pos="1.399 0.5661 -0.131" />
+      <body name="fl_top_mount" pos="1.399 0.5661 -0.131">
+        <joint name="fl_top_mount" class="front_top_mount" axis="0 -0.13921 0.990263" springref="-0.00479786" />
+        <inertial pos="0 0 0" mass="1" diaginertia="0.001 0.001 0.001" />
+        <site name="fl_coilover_chassis" pos="0 0 0" />
+      </body>
       <site name="fl_sprung_imu" pos="1.399 0.33 -0.2091" size="0.015" rgba="0 1 0 1" />
       <body name="fr_lower_arm" pos="1.599 -0.33 -0.5236">
-        <joint name="fr_lower_arm" class="arm" axis="-1 0 0" range="-0.354396 0.336947" />
+        <joint name="fr_lower_arm_bushing_axial" class="front_bushing_axial" axis="1 0 0" />
+        <joint name="fr_lower_arm_bushing_radial_h" class="front_bushing_radial" axis="0 1 0" />
+        <joint name="fr_lower_arm_bushing_radial_v" class="front_bushing_radial" axis="0 0 1" />
+        <joint name="fr_lower_arm" class="arm" axis="-1 0 0" range="-0.354396 0.336947" stiffness="172" damping="0.75" />
         <inertial pos="-0.2 -0.2125 -0.00645" mass="4.2" fullinertia="0.0635458 0.056327 0.119488 0 0 -0.00191888" />
         <geom name="fr_lca_front_link" class="link" fromto="0 0 0 -0.2 -0.425 -0.0129" />
         <geom name="fr_lca_rear_link" class="link" fromto="-0.4 0 0 -0.2 -0.425 -0.0129" />
@@ -112,16 +143,26 @@
         </body>
       </body>
       <body name="fr_upper_arm" pos="1.549 -0.4237 -0.2091">
-        <joint name="fr_upper_arm" class="arm" axis="-1 0 0" />
+        <joint name="fr_upper_arm_bushing_axial" class="front_bushing_axial" axis="1 0 0" />
+        <joint name="fr_upper_arm_bushing_radial_h" class="front_bushing_radial" axis="0 1 0" />
+        <joint name="fr_upper_arm_bushing_radial_v" class="front_bushing_radial" axis="0 0 1" />
+        <joint name="fr_upper_arm" class="arm" axis="-1 0 0" stiffness="172" damping="0.75" />
         <inertial pos="-0.1625 -0.13815 0.0192" mass="2.8" fullinertia="0.0183363 0.0216691 0.0391381 -0.00161175 0.000224 0.00247565" />
         <geom name="fr_uca_front_link" class="link" fromto="0 0 0 -0.175 -0.2763 0.0384" />
         <geom name="fr_uca_rear_link" class="link" fromto="-0.3 0 0 -0.175 -0.2763 0.0384" />
         <site name="fr_upper_arm_ball" pos="-0.175 -0.2763 0.0384" />
       </body>
-      <site name="fr_coilover_chassis" pos="1.399 -0.5661 -0.131" />
+      <body name="fr_top_mount" pos="1.399 -0.5661 -0.131">
+        <joint name="fr_top_mount" class="front_top_mount" axis="0 0.13921 0.990263" springref="-0.00479786" />
+        <inertial pos="0 0 0" mass="1" diaginertia="0.001 0.001 0.001" />
+        <site name="fr_coilover_chassis" pos="0 0 0" />
+      </body>
       <site name="fr_sprung_imu" pos="1.399 -0.33 -0.2091" size="0.015" rgba="0 1 0 1" />
       <body name="rl_lower_arm" pos="-1.401 0.3325 -0.5039">
-        <joint name="rl_lower_arm" class="arm" axis="1 0 0" range="-0.350466 0.330553" />
+        <joint name="rl_lower_arm_bushing_axial" class="rear_bushing_axial" axis="1 0 0" />
+        <joint name="rl_lower_arm_bushing_radial_h" class="rear_bushing_radial" axis="0 -1 0" />
+        <joint name="rl_lower_arm_bushing_radial_v" class="rear_bushing_radial" axis="0 0 1" />
+        <joint name="rl_lower_arm" class="arm" axis="1 0 0" range="-0.350466 0.330553" stiffness="172" damping="0.75" />
         <inertial pos="-0.2 0.21375 -0.0151" mass="4.2" fullinertia="0.0645527 0.056588 0.120233 0 0 0.00451868" />
         <geom name="rl_lca_front_link" class="link" fromto="0 0 0 -0.2 0.4275 -0.0302" />
         <geom name="rl_lca_rear_link" class="link" fromto="-0.4 0 0 -0.2 0.4275 -0.0302" />
@@ -143,7 +184,10 @@
         </body>
       </body>
       <body name="rl_upper_arm" pos="-1.451 0.4271 -0.2062">
-        <joint name="rl_upper_arm" class="arm" axis="1 0 0" />
+        <joint name="rl_upper_arm_bushing_axial" class="rear_bushing_axial" axis="1 0 0" />
+        <joint name="rl_upper_arm_bushing_radial_h" class="rear_bushing_radial" axis="0 -1 0" />
+        <joint name="rl_upper_arm_bushing_radial_v" class="rear_bushing_radial" axis="0 0 1" />
+        <joint name="rl_upper_arm" class="arm" axis="1 0 0" stiffness="172" damping="0.75" />
         <inertial pos="-0.15 0.13895 0.01895" mass="2.8" fullinertia="0.0185343 0.0215144 0.0391992 0 0 -0.00245756" />
         <geom name="rl_uca_front_link" class="link" fromto="0 0 0 -0.15 0.2779 0.0379" />
         <geom name="rl_uca_rear_link" class="link" fromto="-0.3 0 0 -0.15 0.2779 0.0379" />
@@ -155,10 +199,17 @@
         <geom name="rl_tie_rod" class="link" fromto="0 0 0 0 0.3992 -0.0171" />
         <site name="rl_tie_rod_outer" pos="0 0.3992 -0.0171" />
       </body>
-      <site name="rl_coilover_chassis" pos="-1.601 0.5703 -0.1231" />
+      <body name="rl_top_mount" pos="-1.601 0.5703 -0.1231">
+        <joint name="rl_top_mount" class="rear_top_mount" axis="0 -0.13921 0.990263" springref="-0.00424755" />
+        <inertial pos="0 0 0" mass="1" diaginertia="0.001 0.001 0.001" />
+        <site name="rl_coilover_chassis" pos="0 0 0" />
+      </body>
       <site name="rl_sprung_imu" pos="-1.601 0.3325 -0.2062" size="0.015" rgba="0 1 0 1" />
       <body name="rr_lower_arm" pos="-1.401 -0.3325 -0.5039">
-        <joint name="rr_lower_arm" class="arm" axis="-1 0 0" range="-0.350466 0.330553" />
+        <joint name="rr_lower_arm_bushing_axial" class="rear_bushing_axial" axis="1 0 0" />
+        <joint name="rr_lower_arm_bushing_radial_h" class="rear_bushing_radial" axis="0 1 0" />
+        <joint name="rr_lower_arm_bushing_radial_v" class="rear_bushing_radial" axis="0 0 1" />
+        <joint name="rr_lower_arm" class="arm" axis="-1 0 0" range="-0.350466 0.330553" stiffness="172" damping="0.75" />
         <inertial pos="-0.2 -0.21375 -0.0151" mass="4.2" fullinertia="0.0645527 0.056588 0.120233 0 0 -0.00451868" />
         <geom name="rr_lca_front_link" class="link" fromto="0 0 0 -0.2 -0.4275 -0.0302" />
         <geom name="rr_lca_rear_link" class="link" fromto="-0.4 0 0 -0.2 -0.4275 -0.0302" />
@@ -180,7 +231,10 @@
         </body>
       </body>
       <body name="rr_upper_arm" pos="-1.451 -0.4271 -0.2062">
-        <joint name="rr_upper_arm" class="arm" axis="-1 0 0" />
+        <joint name="rr_upper_arm_bushing_axial" class="rear_bushing_axial" axis="1 0 0" />
+        <joint name="rr_upper_arm_bushing_radial_h" class="rear_bushing_radial" axis="0 1 0" />
+        <joint name="rr_upper_arm_bushing_radial_v" class="rear_bushing_radial" axis="0 0 1" />
+        <joint name="rr_upper_arm" class="arm" axis="-1 0 0" stiffness="172" damping="0.75" />
         <inertial pos="-0.15 -0.13895 0.01895" mass="2.8" fullinertia="0.0185343 0.0215144 0.0391992 0 0 0.00245756" />
         <geom name="rr_uca_front_link" class="link" fromto="0 0 0 -0.15 -0.2779 0.0379" />
         <geom name="rr_uca_rear_link" class="link" fromto="-0.3 0 0 -0.15 -0.2779 0.0379" />
@@ -192,24 +246,28 @@
         <geom name="rr_tie_rod" class="link" fromto="0 0 0 0 -0.3992 -0.0171" />
         <site name="rr_tie_rod_outer" pos="0 -0.3992 -0.0171" />
       </body>
-      <site name="rr_coilover_chassis" pos="-1.601 -0.5703 -0.1231" />
+      <body name="rr_top_mount" pos="-1.601 -0.5703 -0.1231">
+        <joint name="rr_top_mount" class="rear_top_mount" axis="0 0.13921 0.990263" springref="-0.00424755" />
+        <inertial pos="0 0 0" mass="1" diaginertia="0.001 0.001 0.001" />
+        <site name="rr_coilover_chassis" pos="0 0 0" />
+      </body>
       <site name="rr_sprung_imu" pos="-1.601 -0.3325 -0.2062" size="0.015" rgba="0 1 0 1" />
     </body>
   </worldbody>
   <tendon>
-    <spatial name="fl_coilover" class="coilover" stiffness="86800" springlength="0.49099" damping="5400">
+    <spatial name="fl_coilover" class="coilover" stiffness="86800" springlength="0.49055" damping="5400">
       <site site="fl_coilover_chassis" />
       <site site="fl_coilover_arm" />
     </spatial>
-    <spatial name="fr_coilover" class="coilover" stiffness="86800" springlength="0.49099" damping="5400">
+    <spatial name="fr_coilover" class="coilover" stiffness="86800" springlength="0.49055" damping="5400">
       <site site="fr_coilover_chassis" />
       <site site="fr_coilover_arm" />
     </spatial>
-    <spatial name="rl_coilover" class="coilover" stiffness="101000" springlength="0.46473" damping="5500">
+    <spatial name="rl_coilover" class="coilover" stiffness="101000" springlength="0.46411" damping="5500">
       <site site="rl_coilover_chassis" />
       <site site="rl_coilover_arm" />
     </spatial>
-    <spatial name="rr_coilover" class="coilover" stiffness="101000" springlength="0.46473" damping="5500">
+    <spatial name="rr_coilover" class="coilover" stiffness="101000" springlength="0.46411" damping="5500">
       <site site="rr_coilover_chassis" />
       <site site="rr_coilover_arm" />
     </spatial>
@@ -243,6 +301,8 @@
     <tendonpos name="fl_damper_length" tendon="fl_coilover" />
     <tendonvel name="fl_damper_velocity" tendon="fl_coilover" />
     <actuatorfrc name="fl_coilover_force" actuator="fl_coilover" />
+    <jointpos name="fl_top_mount_pos" joint="fl_top_mount" />
+    <jointvel name="fl_top_mount_vel" joint="fl_top_mount" />
     <jointvel name="fl_wheel_speed" joint="fl_wheel" />
     <jointpos name="fl_lower_arm_angle" joint="fl_lower_arm" />
     <framepos name="fl_wheel_pos" objtype="site" objname="fl_wheel_center" />
@@ -252,6 +312,8 @@
     <tendonpos name="fr_damper_length" tendon="fr_coilover" />
     <tendonvel name="fr_damper_velocity" tendon="fr_coilover" />
     <actuatorfrc name="fr_coilover_force" actuator="fr_coilover" />
+    <jointpos name="fr_top_mount_pos" joint="fr_top_mount" />
+    <jointvel name="fr_top_mount_vel" joint="fr_top_mount" />
     <jointvel name="fr_wheel_speed" joint="fr_wheel" />
     <jointpos name="fr_lower_arm_angle" joint="fr_lower_arm" />
     <framepos name="fr_wheel_pos" objtype="site" objname="fr_wheel_center" />
@@ -261,6 +323,8 @@
     <tendonpos name="rl_damper_length" tendon="rl_coilover" />
     <tendonvel name="rl_damper_velocity" tendon="rl_coilover" />
     <actuatorfrc name="rl_coilover_force" actuator="rl_coilover" />
+    <jointpos name="rl_top_mount_pos" joint="rl_top_mount" />
+    <jointvel name="rl_top_mount_vel" joint="rl_top_mount" />
     <jointvel name="rl_wheel_speed" joint="rl_wheel" />
     <jointpos name="rl_lower_arm_angle" joint="rl_lower_arm" />
     <framepos name="rl_wheel_pos" objtype="site" objname="rl_wheel_center" />
@@ -270,6 +334,8 @@
     <tendonpos name="rr_damper_length" tendon="rr_coilover" />
     <tendonvel name="rr_damper_velocity" tendon="rr_coilover" />
     <actuatorfrc name="rr_coilover_force" actuator="rr_coilover" />
+    <jointpos name="rr_top_mount_pos" joint="rr_top_mount" />
+    <jointvel name="rr_top_mount_vel" joint="rr_top_mount" />
     <jointvel name="rr_wheel_speed" joint="rr_wheel" />
     <jointpos name="rr_lower_arm_angle" joint="rr_lower_arm" />
     <framepos name="rr_wheel_pos" objtype="site" objname="rr_wheel_center" />

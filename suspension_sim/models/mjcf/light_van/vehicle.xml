@@ -33,12 +33,30 @@
       <default class="coilover">
         <tendon width="0.012" rgba="0.9 0.6 0.1 1" />
       </default>
+      <default class="front_bushing_radial">
+        <joint type="slide" stiffness="3.6e+06" damping="9000" armature="4.05285" />
+      </default>
+      <default class="front_bushing_axial">
+        <joint type="slide" stiffness="800000" damping="2000" armature="0.900633" />
+      </default>
+      <default class="front_top_mount">
+        <joint type="slide" stiffness="2e+06" damping="2000" armature="17.16" />
+      </default>
+      <default class="rear_bushing_radial">
+        <joint type="slide" stiffness="3.6e+06" damping="9000" armature="4.05285" />
+      </default>
+      <default class="rear_bushing_axial">
+        <joint type="slide" stiffness="800000" damping="2000" armature="0.900633" />
+      </default>
+      <default class="rear_top_mount">
+        <joint type="slide" stiffness="2e+06" damping="2000" armature="14.16" />
+      </default>
     </default>
   </default>
   <worldbody>
     <body name="chassis" pos="-1.516 0 0.75" childclass="light_van">
       <freejoint name="chassis_free" />
-      <inertial pos="-0.00115814 0 0.00039809" mass="1963.5" diaginertia="1580 6230 5900" />
+      <inertial pos="-0.00042766 0 0.000727762" mass="1959.5" diaginertia="1580 6230 5900" />
       <geom name="body" type="box" class="chassis" pos="-0.359 0 0" size="2.99 0.721 0.1875" />
       <site name="imu" pos="0 0 0" size="0.02" rgba="0 1 0 1" />
       <body name="rack" pos="1.516 0 -0.5211">
@@ -59,7 +77,10 @@
         </body>
       </body>
       <body name="fl_lower_arm" pos="1.716 0.3375 -0.5566">
-        <joint name="fl_lower_arm" class="arm" axis="1 0 0" range="-0.349757 0.329792" />
+        <joint name="fl_lower_arm_bushing_axial" class="front_bushing_axial" axis="1 0 0" />
+        <joint name="fl_lower_arm_bushing_radial_h" class="front_bushing_radial" axis="0 -1 0" />
+        <joint name="fl_lower_arm_bushing_radial_v" class="front_bushing_radial" axis="0 0 1" />
+        <joint name="fl_lower_arm" class="arm" axis="1 0 0" range="-0.349757 0.329792" stiffness="172" damping="0.75" />
         <inertial pos="-0.2 0.21625 -0.00885" mass="3.6" fullinertia="0.0564413 0.0483244 0.104347 0 0 0.00229657" />
         <geom name="fl_lca_front_link" class="link" fromto="0 0 0 -0.2 0.4325 -0.0177" />
         <geom name="fl_lca_rear_link" class="link" fromto="-0.4 0 0 -0.2 0.4325 -0.0177" />
@@ -81,16 +102,26 @@
         </body>
       </body>
       <body name="fl_upper_arm" pos="1.666 0.4339 -0.2799">
-        <joint name="fl_upper_arm" class="arm" axis="1 0 0" />
+        <joint name="fl_upper_arm_bushing_axial" class="front_bushing_axial" axis="1 0 0" />
+        <joint name="fl_upper_arm_bushing_radial_h" class="front_bushing_radial" axis="0 -1 0" />
+        <joint name="fl_upper_arm_bushing_radial_v" class="front_bushing_radial" axis="0 0 1" />
+        <joint name="fl_upper_arm" class="arm" axis="1 0 0" stiffness="172" damping="0.75" />
         <inertial pos="-0.1625 0.14055 0.0154" mass="2.4" fullinertia="0.0161468 0.0184683 0.034082 0.0014055 0.000154 -0.00173158" />
         <geom name="fl_uca_front_link" class="link" fromto="0 0 0 -0.175 0.2811 0.0308" />
         <geom name="fl_uca_rear_link" class="link" fromto="-0.3 0 0 -0.175 0.2811 0.0308" />
         <site name="fl_upper_arm_ball" pos="-0.175 0.2811 0.0308" />
       </body>
-      <site name="fl_coilover_chassis" pos="1.516 0.5787 -0.1673" />
+      <body name="fl_top_mount" pos="1.516 0.5787 -0.1673">
+        <joint name="fl_top_mount" class="front_top_mount" axis="0 -0.13921 0.990263" springref="-0.00443715" />
+        <inertial pos="0 0 0" mass="1" diaginertia="0.001 0.001 0.001" />
+        <site name="fl_coilover_chassis" pos="0 0 0" />
+      </body>
       <site name="fl_sprung_imu" pos="1.516 0.3375 -0.2799" size="0.015" rgba="0 1 0 1" />
       <body name="fr_lower_arm" pos="1.716 -0.3375 -0.5566">
-        <joint name="fr_lower_arm" class="arm" axis="-1 0 0" range="-0.349757 0.329792" />
+        <joint name="fr_lower_arm_bushing_axial" class="front_bushing_axial" axis="1 0 0" />
+        <joint name="fr_lower_arm_bushing_radial_h" class="front_bushing_radial" axis="0 1 0" />
+        <joint name="fr_lower_arm_bushing_radial_v" class="front_bushing_radial" axis="0 0 1" />
+        <joint name="fr_lower_arm" class="arm" axis="-1 0 0" range="-0.349757 0.329792" stiffness="172" damping="0.75" />
         <inertial pos="-0.2 -0.21625 -0.00885" mass="3.6" fullinertia="0.0564413 0.0483244 0.104347 0 0 -0.00229657" />
         <geom name="fr_lca_front_link" class="link" fromto="0 0 0 -0.2 -0.4325 -0.0177" />
         <geom name="fr_lca_rear_link" class="link" fromto="-0.4 0 0 -0.2 -0.4325 -0.0177" />
@@ -112,16 +143,26 @@
         </body>
       </body>
       <body name="fr_upper_arm" pos="1.666 -0.4339 -0.2799">
-        <joint name="fr_upper_arm" class="arm" axis="-1 0 0" />
+        <joint name="fr_upper_arm_bushing_axial" class="front_bushing_axial" axis="1 0 0" />
+        <joint name="fr_upper_arm_bushing_radial_h" class="front_bushing_radial" axis="0 1 0" />
+        <joint name="fr_upper_arm_bushing_radial_v" class="front_bushing_radial" axis="0 0 1" />
+        <joint name="fr_upper_arm" class="arm" axis="-1 0 0" stiffness="172" damping="0.75" />
         <inertial pos="-0.1625 -0.14055 0.0154" mass="2.4" fullinertia="0.0161468 0.0184683 0.034082 -0.0014055 0.000154 0.00173158" />
         <geom name="fr_uca_front_link" class="link" fromto="0 0 0 -0.175 -0.2811 0.0308" />
         <geom name="fr_uca_rear_link" class="link" fromto="-0.3 0 0 -0.175 -0.2811 0.0308" />
         <site name="fr_upper_arm_ball" pos="-0.175 -0.2811 0.0308" />
       </body>
-      <site name="fr_coilover_chassis" pos="1.516 -0.5787 -0.1673" />
+      <body name="fr_top_mount" pos="1.516 -0.5787 -0.1673">
+        <joint name="fr_top_mount" class="front_top_mount" axis="0 0.13921 0.990263" springref="-0.00443715" />
+        <inertial pos="0 0 0" mass="1" diaginertia="0.001 0.001 0.001" />
+        <site name="fr_coilover_chassis" pos="0 0 0" />
+      </body>
       <site name="fr_sprung_imu" pos="1.516 -0.3375 -0.2799" size="0.015" rgba="0 1 0 1" />
       <body name="rl_lower_arm" pos="-2.034 0.335 -0.5282">
-        <joint name="rl_lower_arm" class="arm" axis="1 0 0" range="-0.351258 0.326737" />
+        <joint name="rl_lower_arm_bushing_axial" class="rear_bushing_axial" axis="1 0 0" />
+        <joint name="rl_lower_arm_bushing_radial_h" class="rear_bushing_radial" axis="0 -1 0" />
+        <joint name="rl_lower_arm_bushing_radial_v" class="rear_bushing_radial" axis="0 0 1" />
+        <joint name="rl_lower_arm" class="arm" axis="1 0 0" range="-0.351258 0.326737" stiffness="172" damping="0.75" />
         <inertial pos="-0.2 0.215 -0.0206" mass="4.2" fullinertia="0.0655779 0.0568629 0.120984 0 0 0.0062006" />
         <geom name="rl_lca_front_link" class="link" fromto="0 0 0 -0.2 0.43 -0.0412" />
         <geom name="rl_lca_rear_link" class="link" fromto="-0.4 0 0 -0.2 0.43 -0.0412" />
@@ -143,7 +184,10 @@
         </body>
       </body>
       <body name="rl_upper_arm" pos="-2.084 0.4305 -0.2686">
-        <joint name="rl_upper_arm" class="arm" axis="1 0 0" />
+        <joint name="rl_upper_arm_bushing_axial" class="rear_bushing_axial" axis="1 0 0" />
+        <joint name="rl_upper_arm_bushing_radial_h" class="rear_bushing_radial" axis="0 -1 0" />
+        <joint name="rl_upper_arm_bushing_radial_v" class="rear_bushing_radial" axis="0 0 1" />
+        <joint name="rl_upper_arm" class="arm" axis="1 0 0" stiffness="172" damping="0.75" />
         <inertial pos="-0.15 0.13975 0.0122" mass="2.8" fullinertia="0.0185462 0.0213181 0.0394073 0 0 -0.00159129" />
         <geom name="rl_uca_front_link" class="link" fromto="0 0 0 -0.15 0.2795 0.0244" />
         <geom name="rl_uca_rear_link" class="link" fromto="-0.3 0 0 -0.15 0.2795 0.0244" />
@@ -155,10 +199,17 @@
         <geom name="rl_tie_rod" class="link" fromto="0 0 0 0 0.3991 -0.0272" />
         <site name="rl_tie_rod_outer" pos="0 0.3991 -0.0272" />
       </body>
-      <site name="rl_coilover_chassis" pos="-2.234 0.5745 -0.1549" />
+      <body name="rl_top_mount" pos="-2.234 0.5745 -0.1549">
+        <joint name="rl_top_mount" class="rear_top_mount" axis="0 -0.13921 0.990263" springref="-0.00306115" />
+        <inertial pos="0 0 0" mass="1" diaginertia="0.001 0.001 0.001" />
+        <site name="rl_coilover_chassis" pos="0 0 0" />
+      </body>
       <site name="rl_sprung_imu" pos="-2.234 0.335 -0.2686" size="0.015" rgba="0 1 0 1" />
       <body name="rr_lower_arm" pos="-2.034 -0.335 -0.5282">
-        <joint name="rr_lower_arm" class="arm" axis="-1 0 0" range="-0.351258 0.326737" />
+        <joint name="rr_lower_arm_bushing_axial" class="rear_bushing_axial" axis="1 0 0" />
+        <joint name="rr_lower_arm_bushing_radial_h" class="rear_bushing_radial" axis="0 1 0" />
+        <joint name="rr_lower_arm_bushing_radial_v" class="rear_bushing_radial" axis="0 0 1" />
+        <joint name="rr_lower_arm" class="arm" axis="-1 0 0" range="-0.351258 0.326737" stiffness="172" damping="0.75" />
         <inertial pos="-0.2 -0.215 -0.0206" mass="4.2" fullinertia="0.0655779 0.0568629 0.120984 0 0 -0.0062006" />
         <geom name="rr_lca_front_link" class="link" fromto="0 0 0 -0.2 -0.43 -0.0412" />
         <geom name="rr_lca_rear_link" class="link" fromto="-0.4 0 0 -0.2 -0.43 -0.0412" />
@@ -180,7 +231,10 @@
         </body>
       </body>
       <body name="rr_upper_arm" pos="-2.084 -0.4305 -0.2686">
-        <joint name="rr_upper_arm" class="arm" axis="-1 0 0" />
+        <joint name="rr_upper_arm_bushing_axial" class="rear_bushing_axial" axis="1 0 0" />
+        <joint name="rr_upper_arm_bushing_radial_h" class="rear_bushing_radial" axis="0 1 0" />
+        <joint name="rr_upper_arm_bushing_radial_v" class="rear_bushing_radial" axis="0 0 1" />
+        <joint name="rr_upper_arm" class="arm" axis="-1 0 0" stiffness="172" damping="0.75" />
         <inertial pos="-0.15 -0.13975 0.0122" mass="2.8" fullinertia="0.0185462 0.0213181 0.0394073 0 0 0.00159129" />
         <geom name="rr_uca_front_link" class="link" fromto="0 0 0 -0.15 -0.2795 0.0244" />
         <geom name="rr_uca_rear_link" class="link" fromto="-0.3 0 0 -0.15 -0.2795 0.0244" />
@@ -192,24 +246,28 @@
         <geom name="rr_tie_rod" class="link" fromto="0 0 0 0 -0.3991 -0.0272" />
         <site name="rr_tie_rod_outer" pos="0 -0.3991 -0.0272" />
       </body>
-      <site name="rr_coilover_chassis" pos="-2.234 -0.5745 -0.1549" />
+      <body name="rr_top_mount" pos="-2.234 -0.5745 -0.1549">
+        <joint name="rr_top_mount" class="rear_top_mount" axis="0 0.13921 0.990263" springref="-0.00306115" />
+        <inertial pos="0 0 0" mass="1" diaginertia="0.001 0.001 0.001" />
+        <site name="rr_coilover_chassis" pos="0 0 0" />
+      </body>
       <site name="rr_sprung_imu" pos="-2.234 -0.335 -0.2686" size="0.015" rgba="0 1 0 1" />
     </body>
   </worldbody>
   <tendon>
-    <spatial name="fl_coilover" class="coilover" stiffness="104000" springlength="0.46564" damping="5680">
+    <spatial name="fl_coilover" class="coilover" stiffness="104000" springlength="0.46533" damping="5680">
       <site site="fl_coilover_chassis" />
       <site site="fl_coilover_arm" />
     </spatial>
-    <spatial name="fr_coilover" class="coilover" stiffness="104000" springlength="0.46564" damping="5680">
+    <spatial name="fr_coilover" class="coilover" stiffness="104000" springlength="0.46533" damping="5680">
       <site site="fr_coilover_chassis" />
       <site site="fr_coilover_arm" />
     </spatial>
-    <spatial name="rl_coilover" class="coilover" stiffness="103000" springlength="0.43996" damping="4740">
+    <spatial name="rl_coilover" class="coilover" stiffness="103000" springlength="0.43944" damping="4740">
       <site site="rl_coilover_chassis" />
       <site site="rl_coilover_arm" />
     </spatial>
-    <spatial name="rr_coilover" class="coilover" stiffness="103000" springlength="0.43996" damping="4740">
+    <spatial name="rr_coilover" class="coilover" stiffness="103000" springlength="0.43944" damping="4740">
       <site site="rr_coilover_chassis" />
       <site site="rr_coilover_arm" />
     </spatial>
@@ -241,6 +299,8 @@
     <tendonpos name="fl_damper_length" tendon="fl_coilover" />
     <tendonvel name="fl_damper_velocity" tendon="fl_coilover" />
     <actuatorfrc name="fl_coilover_force" actuator="fl_coilover" />
+    <jointpos name="fl_top_mount_pos" joint="fl_top_mount" />
+    <jointvel name="fl_top_mount_vel" joint="fl_top_mount" />
     <jointvel name="fl_wheel_speed" joint="fl_wheel" />
     <jointpos name="fl_lower_arm_angle" joint="fl_lower_arm" />
     <framepos name="fl_wheel_pos" objtype="site" objname="fl_wheel_center" />
@@ -250,6 +310,8 @@
     <tendonpos name="fr_damper_length" tendon="fr_coilover" />
     <tendonvel name="fr_damper_velocity" tendon="fr_coilover" />
     <actuatorfrc name="fr_coilover_force" actuator="fr_coilover" />
+    <jointpos name="fr_top_mount_pos" joint="fr_top_mount" />
+    <jointvel name="fr_top_mount_vel" joint="fr_top_mount" />
     <jointvel name="fr_wheel_speed" joint="fr_wheel" />
     <jointpos name="fr_lower_arm_angle" joint="fr_lower_arm" />
     <framepos name="fr_wheel_pos" objtype="site" objname="fr_wheel_center" />
@@ -259,6 +321,8 @@
     <tendonpos name="rl_damper_length" tendon="rl_coilover" />
     <tendonvel name="rl_damper_velocity" tendon="rl_coilover" />
     <actuatorfrc name="rl_coilover_force" actuator="rl_coilover" />
+    <jointpos name="rl_top_mount_pos" joint="rl_top_mount" />
+    <jointvel name="rl_top_mount_vel" joint="rl_top_mount" />
     <jointvel name="rl_wheel_speed" joint="rl_wheel" />
     <jointpos name="rl_lower_arm_angle" joint="rl_lower_arm" />
     <framepos name="rl_wheel_pos" objtype="site" objname="rl_wheel_center" />
@@ -268,6 +332,8 @@
     <tendonpos name="rr_damper_length" tendon="rr_coilover" />
     <tendonvel name="rr_damper_velocity" tendon="rr_coilover" />
     <actuatorfrc name="rr_coilover_force" actuator="rr_coilover" />
+    <jointpos name="rr_top_mount_pos" joint="rr_top_mount" />
+    <jointvel name="rr_top_mount_vel" joint="rr_top_mount" />
     <jointvel name="rr_wheel_speed" joint="rr_wheel" />
     <jointpos name="rr_lower_arm_angle" joint="rr_lower_arm" />
     <framepos name="rr_wheel_pos" objtype="site" objname="rr_wheel_center" />

@@ -33,12 +33,30 @@
       <default class="coilover">
         <tendon width="0.012" rgba="0.9 0.6 0.1 1" />
       </default>
+      <default class="front_bushing_radial">
+        <joint type="slide" stiffness="2.4e+06" damping="6000" armature="2.7019" />
+      </default>
+      <default class="front_bushing_axial">
+        <joint type="slide" stiffness="500000" damping="1200" armature="0.562895" />
+      </default>
+      <default class="front_top_mount">
+        <joint type="slide" stiffness="1.5e+06" damping="1500" armature="10.88" />
+      </default>
+      <default class="rear_bushing_radial">
+        <joint type="slide" stiffness="2.4e+06" damping="6000" armature="2.7019" />
+      </default>
+      <default class="rear_bushing_axial">
+        <joint type="slide" stiffness="500000" damping="1200" armature="0.562895" />
+      </default>
+      <default class="rear_top_mount">
+        <joint type="slide" stiffness="1.5e+06" damping="1500" armature="7.92" />
+      </default>
     </default>
   </default>
   <worldbody>
     <body name="chassis" pos="-1.108 0 0.54" childclass="midsize_sedan">
       <freejoint name="chassis_free" />
-      <inertial pos="-0.00115297 0 0.000369095" mass="1441.5" diaginertia="592 2810 2950" />
+      <inertial pos="-0.00030887 0 0.000476139" mass="1437.5" diaginertia="592 2810 2950" />
       <geom name="body" type="box" class="chassis" pos="-0.3045 0 0" size="2.4425 0.644 0.135" />
       <site name="imu" pos="0 0 0" size="0.02" rgba="0 1 0 1" />
       <body name="rack" pos="1.108 0 -0.3547">
@@ -59,7 +77,10 @@
         </body>
       </body>
       <body name="fl_lower_arm" pos="1.278 0.3284 -0.3913">
-        <joint name="fl_lower_arm" class="arm" axis="1 0 0" range="-0.353967 0.33933" />
+        <joint name="fl_lower_arm_bushing_axial" class="front_bushing_axial" axis="1 0 0" />
+        <joint name="fl_lower_arm_bushing_radial_h" class="front_bushing_radial" axis="0 -1 0" />
+        <joint name="fl_lower_arm_bushing_radial_v" class="front_bushing_radial" axis="0 0 1" />
+        <joint name="fl_lower_arm" class="arm" axis="1 0 0" range="-0.353967 0.33933" stiffness="114" damping="0.45" />
         <inertial pos="-0.17 0.1908 -0.00265" mass="2.4" fullinertia="0.0292829 0.0232792 0.0523973 0 0 0.000404496" />
         <geom name="fl_lca_front_link" class="link" fromto="0 0 0 -0.17 0.3816 -0.0053" />
         <geom name="fl_lca_rear_link" class="link" fromto="-0.34 0 0 -0.17 0.3816 -0.0053" />
@@ -81,16 +102,26 @@
         </body>
       </body>
       <body name="fl_upper_arm" pos="1.238 0.407 -0.0913">
-        <joint name="fl_upper_arm" class="arm" axis="1 0 0" />
+        <joint name="fl_upper_arm_bushing_axial" class="front_bushing_axial" axis="1 0 0" />
+        <joint name="fl_upper_arm_bushing_radial_h" class="front_bushing_radial" axis="0 -1 0" />
+        <joint name="fl_upper_arm_bushing_radial_v" class="front_bushing_radial" axis="0 0 1" />
+        <joint name="fl_upper_arm" class="arm" axis="1 0 0" stiffness="114" damping="0.45" />
         <inertial pos="-0.14 0.124 0.02005" mass="1.6" fullinertia="0.00851733 0.00938347 0.0173696 0.000661333 0.000106933 -0.00132597" />
         <geom name="fl_uca_front_link" class="link" fromto="0 0 0 -0.15 0.248 0.0401" />
         <geom name="fl_uca_rear_link" class="link" fromto="-0.26 0 0 -0.15 0.248 0.0401" />
         <site name="fl_upper_arm_ball" pos="-0.15 0.248 0.0401" />
       </body>
-      <site name="fl_coilover_chassis" pos="1.108 0.542 -0.0431" />
+      <body name="fl_top_mount" pos="1.108 0.542 -0.0431">
+        <joint name="fl_top_mount" class="front_top_mount" axis="0 -0.139088 0.99028" springref="-0.00441009" />
+        <inertial pos="0 0 0" mass="1" diaginertia="0.001 0.001 0.001" />
+        <site name="fl_coilover_chassis" pos="0 0 0" />
+      </body>
       <site name="fl_sprung_imu" pos="1.108 0.3284 -0.0913" size="0.015" rgba="0 1 0 1" />
       <body name="fr_lower_arm" pos="1.278 -0.3284 -0.3913">
-        <joint name="fr_lower_arm" class="arm" axis="-1 0 0" range="-0.353967 0.33933" />
+        <joint name="fr_lower_arm_bushing_axial" class="front_bushing_axial" axis="1 0 0" />
+        <joint name="fr_lower_arm_bushing_radial_h" class="front_bushing_radial" axis="0 1 0" />
+        <joint name="fr_lower_arm_bushing_radial_v" class="front_bushing_radial" axis="0 0 1" />
+        <joint name="fr_lower_arm" class="arm" axis="-1 0 0" range="-0.353967 0.33933" stiffness="114" damping="0.45" />
         <inertial pos="-0.17 -0.1908 -0.00265" mass="2.4" fullinertia="0.0292829 0.0232792 0.0523973 0 0 -0.000404496" />
         <geom name="fr_lca_front_link" class="link" fromto="0 0 0 -0.17 -0.3816 -0.0053" />
         <geom name="fr_lca_rear_link" class="link" fromto="-0.34 0 0 -0.17 -0.3816 -0.0053" />
@@ -112,16 +143,26 @@
         </body>
       </body>
       <body name="fr_upper_arm" pos="1.238 -0.407 -0.0913">
-        <joint name="fr_upper_arm" class="arm" axis="-1 0 0" />
+        <joint name="fr_upper_arm_bushing_axial" class="front_bushing_axial" axis="1 0 0" />
+        <joint name="fr_upper_arm_bushing_radial_h" class="front_bushing_radial" axis="0 1 0" />
+        <joint name="fr_upper_arm_bushing_radial_v" class="front_bushing_radial" axis="0 0 1" />
+        <joint name="fr_upper_arm" class="arm" axis="-1 0 0" stiffness="114" damping="0.45" />
         <inertial pos="-0.14 -0.124 0.02005" mass="1.6" fullinertia="0.00851733 0.00938347 0.0173696 -0.000661333 0.000106933 0.00132597" />
         <geom name="fr_uca_front_link" class="link" fromto="0 0 0 -0.15 -0.248 0.0401" />
         <geom name="fr_uca_rear_link" class="link" fromto="-0.26 0 0 -0.15 -0.248 0.0401" />
         <site name="fr_upper_arm_ball" pos="-0.15 -0.248 0.0401" />
       </body>
-      <site name="fr_coilover_chassis" pos="1.108 -0.542 -0.0431" />
+      <body name="fr_top_mount" pos="1.108 -0.542 -0.0431">
+        <joint name="fr_top_mount" class="front_top_mount" axis="0 0.139088 0.99028" springref="-0.00441009" />
+        <inertial pos="0 0 0" mass="1" diaginertia="0.001 0.001 0.001" />
+        <site name="fr_coilover_chassis" pos="0 0 0" />
+      </body>
       <site name="fr_sprung_imu" pos="1.108 -0.3284 -0.0913" size="0.015" rgba="0 1 0 1" />
       <body name="rl_lower_arm" pos="-1.547 0.331 -0.373">
-        <joint name="rl_lower_arm" class="arm" axis="1 0 0" range="-0.348935 0.332898" />
+        <joint name="rl_lower_arm_bushing_axial" class="rear_bushing_axial" axis="1 0 0" />
+        <joint name="rl_lower_arm_bushing_radial_h" class="rear_bushing_radial" axis="0 -1 0" />
+        <joint name="rl_lower_arm_bushing_radial_v" class="rear_bushing_radial" axis="0 0 1" />
+        <joint name="rl_lower_arm" class="arm" axis="1 0 0" range="-0.348935 0.332898" stiffness="114" damping="0.45" />
         <inertial pos="-0.17 0.192 -0.00875" mass="2.16" fullinertia="0.0267354 0.0210014 0.0474883 0 0 0.0012096" />
         <geom name="rl_lca_front_link" class="link" fromto="0 0 0 -0.17 0.384 -0.0175" />
         <geom name="rl_lca_rear_link" class="link" fromto="-0.34 0 0 -0.17 0.384 -0.0175" />
@@ -143,7 +184,10 @@
         </body>
       </body>
       <body name="rl_upper_arm" pos="-1.587 0.4104 -0.0886">
-        <joint name="rl_upper_arm" class="arm" axis="1 0 0" />
+        <joint name="rl_upper_arm_bushing_axial" class="rear_bushing_axial" axis="1 0 0" />
+        <joint name="rl_upper_arm_bushing_radial_h" class="rear_bushing_radial" axis="0 -1 0" />
+        <joint name="rl_upper_arm_bushing_radial_v" class="rear_bushing_radial" axis="0 0 1" />
+        <joint name="rl_upper_arm" class="arm" axis="1 0 0" stiffness="114" damping="0.45" />
         <inertial pos="-0.13 0.1248 0.02175" mass="1.44" fullinertia="0.00779525 0.00843123 0.0156802 0 0 -0.00130291" />
         <geom name="rl_uca_front_link" class="link" fromto="0 0 0 -0.13 0.2496 0.0435" />
         <geom name="rl_uca_rear_link" class="link" fromto="-0.26 0 0 -0.13 0.2496 0.0435" />
@@ -155,10 +199,17 @@
         <geom name="rl_tie_rod" class="link" fromto="0 0 0 0 0.3533 -0.0051" />
         <site name="rl_tie_rod_outer" pos="0 0.3533 -0.0051" />
       </body>
-      <site name="rl_coilover_chassis" pos="-1.717 0.5462 -0.0331" />
+      <body name="rl_top_mount" pos="-1.717 0.5462 -0.0331">
+        <joint name="rl_top_mount" class="rear_top_mount" axis="0 -0.139088 0.99028" springref="-0.00288683" />
+        <inertial pos="0 0 0" mass="1" diaginertia="0.001 0.001 0.001" />
+        <site name="rl_coilover_chassis" pos="0 0 0" />
+      </body>
       <site name="rl_sprung_imu" pos="-1.717 0.331 -0.0886" size="0.015" rgba="0 1 0 1" />
       <body name="rr_lower_arm" pos="-1.547 -0.331 -0.373">
-        <joint name="rr_lower_arm" class="arm" axis="-1 0 0" range="-0.348935 0.332898" />
+        <joint name="rr_lower_arm_bushing_axial" class="rear_bushing_axial" axis="1 0 0" />
+        <joint name="rr_lower_arm_bushing_radial_h" class="rear_bushing_radial" axis="0 1 0" />
+        <joint name="rr_lower_arm_bushing_radial_v" class="rear_bushing_radial" axis="0 0 1" />
+        <joint name="rr_lower_arm" class="arm" axis="-1 0 0" range="-0.348935 0.332898" stiffness="114" damping="0.45" />
         <inertial pos="-0.17 -0.192 -0.00875" mass="2.16" fullinertia="0.0267354 0.0210014 0.0474883 0 0 -0.0012096" />
         <geom name="rr_lca_front_link" class="link" fromto="0 0 0 -0.17 -0.384 -0.0175" />
         <geom name="rr_lca_rear_link" class="link" fromto="-0.34 0 0 -0.17 -0.384 -0.0175" />
@@ -180,7 +231,10 @@
         </body>
       </body>
       <body name="rr_upper_arm" pos="-1.587 -0.4104 -0.0886">
-        <joint name="rr_upper_arm" class="arm" axis="-1 0 0" />
+        <joint name="rr_upper_arm_bushing_axial" class="rear_bushing_axial" axis="1 0 0" />
+        <joint name="rr_upper_arm_bushing_radial_h" class="rear_bushing_radial" axis="0 1 0" />
+        <joint name="rr_upper_arm_bushing_radial_v" class="rear_bushing_radial" axis="0 0 1" />
+        <joint name="rr_upper_arm" class="arm" axis="-1 0 0" stiffness="114" damping="0.45" />
         <inertial pos="-0.13 -0.1248 0.02175" mass="1.44" fullinertia="0.00779525 0.00843123 0.0156802 0 0 0.00130291" />
         <geom name="rr_uca_front_link" class="link" fromto="0 0 0 -0.13 -0.2496 0.0435" />
         <geom name="rr_uca_rear_link" class="link" fromto="-0.26 0 0 -0.13 -0.2496 0.0435" />
@@ -192,24 +246,28 @@
         <geom name="rr_tie_rod" class="link" fromto="0 0 0 0 -0.3533 -0.0051" />
         <site name="rr_tie_rod_outer" pos="0 -0.3533 -0.0051" />
       </body>
-      <site name="rr_coilover_chassis" pos="-1.717 -0.5462 -0.0331" />
+      <body name="rr_top_mount" pos="-1.717 -0.5462 -0.0331">
+        <joint name="rr_top_mount" class="rear_top_mount" axis="0 0.139088 0.99028" springref="-0.00288683" />
+        <inertial pos="0 0 0" mass="1" diaginertia="0.001 0.001 0.001" />
+        <site name="rr_coilover_chassis" pos="0 0 0" />
+      </body>
       <site name="rr_sprung_imu" pos="-1.717 -0.331 -0.0886" size="0.015" rgba="0 1 0 1" />
     </body>
   </worldbody>
   <tendon>
-    <spatial name="fl_coilover" class="coilover" stiffness="58800" springlength="0.44277" damping="3700">
+    <spatial name="fl_coilover" class="coilover" stiffness="58800" springlength="0.44251" damping="3700">
       <site site="fl_coilover_chassis" />
       <site site="fl_coilover_arm" />
     </spatial>
-    <spatial name="fr_coilover" class="coilover" stiffness="58800" springlength="0.44277" damping="3700">
+    <spatial name="fr_coilover" class="coilover" stiffness="58800" springlength="0.44251" damping="3700">
       <site site="fr_coilover_chassis" />
       <site site="fr_coilover_arm" />
     </spatial>
-    <spatial name="rl_coilover" class="coilover" stiffness="49100" springlength="0.41873" damping="2780">
+    <spatial name="rl_coilover" class="coilover" stiffness="49100" springlength="0.4182" damping="2780">
       <site site="rl_coilover_chassis" />
       <site site="rl_coilover_arm" />
     </spatial>
-    <spatial name="rr_coilover" class="coilover" stiffness="49100" springlength="0.41873" damping="2780">
+    <spatial name="rr_coilover" class="coilover" stiffness="49100" springlength="0.4182" damping="2780">
       <site site="rr_coilover_chassis" />
       <site site="rr_coilover_arm" />
     </spatial>
@@ -241,6 +299,8 @@
     <tendonpos name="fl_damper_length" tendon="fl_coilover" />
     <tendonvel name="fl_damper_velocity" tendon="fl_coilover" />
     <actuatorfrc name="fl_coilover_force" actuator="fl_coilover" />
+    <jointpos name="fl_top_mount_pos" joint="fl_top_mount" />
+    <jointvel name="fl_top_mount_vel" joint="fl_top_mount" />
     <jointvel name="fl_wheel_speed" joint="fl_wheel" />
     <jointpos name="fl_lower_arm_angle" joint="fl_lower_arm" />
     <framepos name="fl_wheel_pos" objtype="site" objname="fl_wheel_center" />
@@ -250,6 +310,8 @@
     <tendonpos name="fr_damper_length" tendon="fr_coilover" />
     <tendonvel name="fr_damper_velocity" tendon="fr_coilover" />
     <actuatorfrc name="fr_coilover_force" actuator="fr_coilover" />
+    <jointpos name="fr_top_mount_pos" joint="fr_top_mount" />
+    <jointvel name="fr_top_mount_vel" joint="fr_top_mount" />
     <jointvel name="fr_wheel_speed" joint="fr_wheel" />
     <jointpos name="fr_lower_arm_angle" joint="fr_lower_arm" />
     <framepos name="fr_wheel_pos" objtype="site" objname="fr_wheel_center" />
@@ -259,6 +321,8 @@
     <tendonpos name="rl_damper_length" tendon="rl_coilover" />
     <tendonvel name="rl_damper_velocity" tendon="rl_coilover" />
     <actuatorfrc name="rl_coilover_force" actuator="rl_coilover" />
+    <jointpos name="rl_top_mount_pos" joint="rl_top_mount" />
+    <jointvel name="rl_top_mount_vel" joint="rl_top_mount" />
     <jointvel name="rl_wheel_speed" joint="rl_wheel" />
     <jointpos name="rl_lower_arm_angle" joint="rl_lower_arm" />
     <framepos name="rl_wheel_pos" objtype="site" objname="rl_wheel_center" />
@@ -268,6 +332,8 @@
     <tendonpos name="rr_damper_length" tendon="rr_coilover" />
     <tendonvel name="rr_damper_velocity" tendon="rr_coilover" />
     <actuatorfrc name="rr_coilover_force" actuator="rr_coilover" />
+    <jointpos name="rr_top_mount_pos" joint="rr_top_mount" />
+    <jointvel name="rr_top_mount_vel" joint="rr_top_mount" />
     <jointvel name="rr_wheel_speed" joint="rr_wheel" />
     <jointpos name="rr_lower_arm_angle" joint="rr_lower_arm" />
     <framepos name="rr_wheel_pos" objtype="site" objname="rr_wheel_center" />

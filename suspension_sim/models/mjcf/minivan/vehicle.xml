@@ -33,12 +33,30 @@
       <default class="coilover">
         <tendon width="0.012" rgba="0.9 0.6 0.1 1" />
       </default>
+      <default class="front_bushing_radial">
+        <joint type="slide" stiffness="2.4e+06" damping="6000" armature="2.7019" />
+      </default>
+      <default class="front_bushing_axial">
+        <joint type="slide" stiffness="500000" damping="1200" armature="0.562895" />
+      </default>
+      <default class="front_top_mount">
+        <joint type="slide" stiffness="1.5e+06" damping="1500" armature="14.08" />
+      </default>
+      <default class="rear_bushing_radial">
+        <joint type="slide" stiffness="2.4e+06" damping="6000" armature="2.7019" />
+      </default>
+      <default class="rear_bushing_axial">
+        <joint type="slide" stiffness="500000" damping="1200" armature="0.562895" />
+      </default>
+      <default class="rear_top_mount">
+        <joint type="slide" stiffness="1.5e+06" damping="1500" armature="12" />
+      </default>
     </default>
   </default>
   <worldbody>
     <body name="chassis" pos="-1.274 0 0.66" childclass="minivan">
       <freejoint name="chassis_free" />
-      <inertial pos="-0.00099661 0 0.000351239" mass="1917.5" diaginertia="1020 4280 4400" />
+      <inertial pos="-0.000526261 0 0.000572198" mass="1913.5" diaginertia="1020 4280 4400" />
       <geom name="body" type="box" class="chassis" pos="-0.226 0 0" size="2.58 0.69825 0.165" />
       <site name="imu" pos="0 0 0" size="0.02" rgba="0 1 0 1" />
       <body name="rack" pos="1.274 0 -0.449">
@@ -59,7 +77,10 @@
         </body>
       </body>
       <body name="fl_lower_arm" pos="1.474 0.3548 -0.485">
-        <joint name="fl_lower_arm" class="arm" axis="1 0 0" range="-0.362039 0.344697" />
+        <joint name="fl_lower_arm_bushing_axial" class="front_bushing_axial" axis="1 0 0" />
+        <joint name="fl_lower_arm_bushing_radial_h" class="front_bushing_radial" axis="0 -1 0" />
+        <joint name="fl_lower_arm_bushing_radial_v" class="front_bushing_radial" axis="0 0 1" />
+        <joint name="fl_lower_arm" class="arm" axis="1 0 0" range="-0.362039 0.344697" stiffness="114" damping="0.45" />
         <inertial pos="-0.2 0.2076 -0.00505" mass="2.88" fullinertia="0.0415827 0.0386088 0.0799582 0 0 0.00100644" />
         <geom name="fl_lca_front_link" class="link" fromto="0 0 0 -0.2 0.4152 -0.0101" />
         <geom name="fl_lca_rear_link" class="link" fromto="-0.4 0 0 -0.2 0.4152 -0.0101" />
@@ -81,16 +102,26 @@
         </body>
       </body>
       <body name="fl_upper_arm" pos="1.424 0.4451 -0.1707">
-        <joint name="fl_upper_arm" class="arm" axis="1 0 0" />
+        <joint name="fl_upper_arm_bushing_axial" class="front_bushing_axial" axis="1 0 0" />
+        <joint name="fl_upper_arm_bushing_radial_h" class="front_bushing_radial" axis="0 -1 0" />
+        <joint name="fl_upper_arm_bushing_radial_v" class="front_bushing_radial" axis="0 0 1" />
+        <joint name="fl_upper_arm" class="arm" axis="1 0 0" stiffness="114" damping="0.45" />
         <inertial pos="-0.161 0.13495 0.0207" mass="1.92" fullinertia="0.0120525 0.0148746 0.0262557 0.000950048 0.000145728 -0.00178782" />
         <geom name="fl_uca_front_link" class="link" fromto="0 0 0 -0.172 0.2699 0.0414" />
         <geom name="fl_uca_rear_link" class="link" fromto="-0.3 0 0 -0.172 0.2699 0.0414" />
         <site name="fl_upper_arm_ball" pos="-0.172 0.2699 0.0414" />
       </body>
-      <site name="fl_coilover_chassis" pos="1.274 0.587 -0.1103" />
+      <body name="fl_top_mount" pos="1.274 0.587 -0.1103">
+        <joint name="fl_top_mount" class="front_top_mount" axis="0 -0.139165 0.990269" springref="-0.00557432" />
+        <inertial pos="0 0 0" mass="1" diaginertia="0.001 0.001 0.001" />
+        <site name="fl_coilover_chassis" pos="0 0 0" />
+      </body>
       <site name="fl_sprung_imu" pos="1.274 0.3548 -0.1707" size="0.015" rgba="0 1 0 1" />
       <body name="fr_lower_arm" pos="1.474 -0.3548 -0.485">
-        <joint name="fr_lower_arm" class="arm" axis="-1 0 0" range="-0.362039 0.344697" />
+        <joint name="fr_lower_arm_bushing_axial" class="front_bushing_axial" axis="1 0 0" />
+        <joint name="fr_lower_arm_bushing_radial_h" class="front_bushing_radial" axis="0 1 0" />
+        <joint name="fr_lower_arm_bushing_radial_v" class="front_bushing_radial" axis="0 0 1" />
+        <joint name="fr_lower_arm" class="arm" axis="-1 0 0" range="-0.362039 0.344697" stiffness="114" damping="0.45" />
         <inertial pos="-0.2 -0.2076 -0.00505" mass="2.88" fullinertia="0.0415827 0.0386088 0.0799582 0 0 -0.00100644" />
         <geom name="fr_lca_front_link" class="link" fromto="0 0 0 -0.2 -0.4152 -0.0101" />
         <geom name="fr_lca_rear_link" class="link" fromto="-0.4 0 0 -0.2 -0.4152 -0.0101" />
@@ -112,16 +143,26 @@
         </body>
       </body>
       <body name="fr_upper_arm" pos="1.424 -0.4451 -0.1707">
-        <joint name="fr_upper_arm" class="arm" axis="-1 0 0" />
+        <joint name="fr_upper_arm_bushing_axial" class="front_bushing_axial" axis="1 0 0" />
+        <joint name="fr_upper_arm_bushing_radial_h" class="front_bushing_radial" axis="0 1 0" />
+        <joint name="fr_upper_arm_bushing_radial_v" class="front_bushing_radial" axis="0 0 1" />
+        <joint name="fr_upper_arm" class="arm" axis="-1 0 0" stiffness="114" damping="0.45" />
         <inertial pos="-0.161 -0.13495 0.0207" mass="1.92" fullinertia="0.0120525 0.0148746 0.0262557 -0.000950048 0.000145728 0.00178782" />
         <geom name="fr_uca_front_link" class="link" fromto="0 0 0 -0.172 -0.2699 0.0414" />
         <geom name="fr_uca_rear_link" class="link" fromto="-0.3 0 0 -0.172 -0.2699 0.0414" />
         <site name="fr_upper_arm_ball" pos="-0.172 -0.2699 0.0414" />
       </body>
-      <site name="fr_coilover_chassis" pos="1.274 -0.587 -0.1103" />
+      <body name="fr_top_mount" pos="1.274 -0.587 -0.1103">
+        <joint name="fr_top_mount" class="front_top_mount" axis="0 0.139165 0.990269" springref="-0.00557432" />
+        <inertial pos="0 0 0" mass="1" diaginertia="0.001 0.001 0.001" />
+        <site name="fr_coilover_chassis" pos="0 0 0" />
+      </body>
       <site name="fr_sprung_imu" pos="1.274 -0.3548 -0.1707" size="0.015" rgba="0 1 0 1" />
       <body name="rl_lower_arm" pos="-1.526 0.3548 -0.4653">
-        <joint name="rl_lower_arm" class="arm" axis="1 0 0" range="-0.359445 0.340138" />
+        <joint name="rl_lower_arm_bushing_axial" class="rear_bushing_axial" axis="1 0 0" />
+        <joint name="rl_lower_arm_bushing_radial_h" class="rear_bushing_radial" axis="0 -1 0" />
+        <joint name="rl_lower_arm_bushing_radial_v" class="rear_bushing_radial" axis="0 0 1" />
+        <joint name="rl_lower_arm" class="arm" axis="1 0 0" range="-0.359445 0.340138" stiffness="114" damping="0.45" />
         <inertial pos="-0.2 0.2076 -0.0122" mass="2.7" fullinertia="0.0390947 0.0363068 0.0749608 0 0 0.00227945" />
         <geom name="rl_lca_front_link" class="link" fromto="0 0 0 -0.2 0.4152 -0.0244" />
         <geom name="rl_lca_rear_link" class="link" fromto="-0.4 0 0 -0.2 0.4152 -0.0244" />
@@ -143,7 +184,10 @@
         </body>
       </body>
       <body name="rl_upper_arm" pos="-1.576 0.4451 -0.1674">
-        <joint name="rl_upper_arm" class="arm" axis="1 0 0" />
+        <joint name="rl_upper_arm_bushing_axial" class="rear_bushing_axial" axis="1 0 0" />
+        <joint name="rl_upper_arm_bushing_radial_h" class="rear_bushing_radial" axis="0 -1 0" />
+        <joint name="rl_upper_arm_bushing_radial_v" class="rear_bushing_radial" axis="0 0 1" />
+        <joint name="rl_upper_arm" class="arm" axis="1 0 0" stiffness="114" damping="0.45" />
         <inertial pos="-0.15 0.13495 0.02175" mass="1.8" fullinertia="0.0113259 0.013899 0.0245421 0 0 -0.0017611" />
         <geom name="rl_uca_front_link" class="link" fromto="0 0 0 -0.15 0.2699 0.0435" />
         <geom name="rl_uca_rear_link" class="link" fromto="-0.3 0 0 -0.15 0.2699 0.0435" />
@@ -155,10 +199,17 @@
         <geom name="rl_tie_rod" class="link" fromto="0 0 0 0 0.3876 -0.0114" />
         <site name="rl_tie_rod_outer" pos="0 0.3876 -0.0114" />
       </body>
-      <site name="rl_coilover_chassis" pos="-1.726 0.587 -0.1004" />
+      <body name="rl_top_mount" pos="-1.726 0.587 -0.1004">
+        <joint name="rl_top_mount" class="rear_top_mount" axis="0 -0.139165 0.990269" springref="-0.00417028" />
+        <inertial pos="0 0 0" mass="1" diaginertia="0.001 0.001 0.001" />
+        <site name="rl_coilover_chassis" pos="0 0 0" />
+      </body>
       <site name="rl_sprung_imu" pos="-1.726 0.3548 -0.1674" size="0.015" rgba="0 1 0 1" />
       <body name="rr_lower_arm" pos="-1.526 -0.3548 -0.4653">
-        <joint name="rr_lower_arm" class="arm" axis="-1 0 0" range="-0.359445 0.340138" />
+        <joint name="rr_lower_arm_bushing_axial" class="rear_bushing_axial" axis="1 0 0" />
+        <joint name="rr_lower_arm_bushing_radial_h" class="rear_bushing_radial" axis="0 1 0" />
+        <joint name="rr_lower_arm_bushing_radial_v" class="rear_bushing_radial" axis="0 0 1" />
+        <joint name="rr_lower_arm" class="arm" axis="-1 0 0" range="-0.359445 0.340138" stiffness="114" damping="0.45" />
         <inertial pos="-0.2 -0.2076 -0.0122" mass="2.7" fullinertia="0.0390947 0.0363068 0.0749608 0 0 -0.00227945" />
         <geom name="rr_lca_front_link" class="link" fromto="0 0 0 -0.2 -0.4152 -0.0244" />
         <geom name="rr_lca_rear_link" class="link" fromto="-0.4 0 0 -0.2 -0.4152 -0.0244" />
@@ -180,7 +231,10 @@
         </body>
       </body>
       <body name="rr_upper_arm" pos="-1.576 -0.4451 -0.1674">
-        <joint name="rr_upper_arm" class="arm" axis="-1 0 0" />
+        <joint name="rr_upper_arm_bushing_axial" class="rear_bushing_axial" axis="1 0 0" />
+        <joint name="rr_upper_arm_bushing_radial_h" class="rear_bushing_radial" axis="0 1 0" />
+        <joint name="rr_upper_arm_bushing_radial_v" class="rear_bushing_radial" axis="0 0 1" />
+        <joint name="rr_upper_arm" class="arm" axis="-1 0 0" stiffness="114" damping="0.45" />
         <inertial pos="-0.15 -0.13495 0.02175" mass="1.8" fullinertia="0.0113259 0.013899 0.0245421 0 0 0.0017611" />
         <geom name="rr_uca_front_link" class="link" fromto="0 0 0 -0.15 -0.2699 0.0435" />
         <geom name="rr_uca_rear_link" class="link" fromto="-0.3 0 0 -0.15 -0.2699 0.0435" />
@@ -192,24 +246,28 @@
         <geom name="rr_tie_rod" class="link" fromto="0 0 0 0 -0.3876 -0.0114" />
         <site name="rr_tie_rod_outer" pos="0 -0.3876 -0.0114" />
       </body>
-      <site name="rr_coilover_chassis" pos="-1.726 -0.587 -0.1004" />
+      <body name="rr_top_mount" pos="-1.726 -0.587 -0.1004">
+        <joint name="rr_top_mount" class="rear_top_mount" axis="0 0.139165 0.990269" springref="-0.00417028" />
+        <inertial pos="0 0 0" mass="1" diaginertia="0.001 0.001 0.001" />
+        <site name="rr_coilover_chassis" pos="0 0 0" />
+      </body>
       <site name="rr_sprung_imu" pos="-1.726 -0.3548 -0.1674" size="0.015" rgba="0 1 0 1" />
     </body>
   </worldbody>
   <tendon>
-    <spatial name="fl_coilover" class="coilover" stiffness="76300" springlength="0.46994" damping="4720">
+    <spatial name="fl_coilover" class="coilover" stiffness="76300" springlength="0.46959" damping="4720">
       <site site="fl_coilover_chassis" />
       <site site="fl_coilover_arm" />
     </spatial>
-    <spatial name="fr_coilover" class="coilover" stiffness="76300" springlength="0.46994" damping="4720">
+    <spatial name="fr_coilover" class="coilover" stiffness="76300" springlength="0.46959" damping="4720">
       <site site="fr_coilover_chassis" />
       <site site="fr_coilover_arm" />
     </spatial>
-    <spatial name="rl_coilover" class="coilover" stiffness="73700" springlength="0.44546" damping="4060">
+    <spatial name="rl_coilover" class="coilover" stiffness="73700" springlength="0.44488" damping="4060">
       <site site="rl_coilover_chassis" />
       <site site="rl_coilover_arm" />
     </spatial>
-    <spatial name="rr_coilover" class="coilover" stiffness="73700" springlength="0.44546" damping="4060">
+    <spatial name="rr_coilover" class="coilover" stiffness="73700" springlength="0.44488" damping="4060">
       <site site="rr_coilover_chassis" />
       <site site="rr_coilover_arm" />
     </spatial>
@@ -241,6 +299,8 @@
     <tendonpos name="fl_damper_length" tendon="fl_coilover" />
     <tendonvel name="fl_damper_velocity" tendon="fl_coilover" />
     <actuatorfrc name="fl_coilover_force" actuator="fl_coilover" />
+    <jointpos name="fl_top_mount_pos" joint="fl_top_mount" />
+    <jointvel name="fl_top_mount_vel" joint="fl_top_mount" />
     <jointvel name="fl_wheel_speed" joint="fl_wheel" />
     <jointpos name="fl_lower_arm_angle" joint="fl_lower_arm" />
     <framepos name="fl_wheel_pos" objtype="site" objname="fl_wheel_center" />
@@ -250,6 +310,8 @@
     <tendonpos name="fr_damper_length" tendon="fr_coilover" />
     <tendonvel name="fr_damper_velocity" tendon="fr_coilover" />
     <actuatorfrc name="fr_coilover_force" actuator="fr_coilover" />
+    <jointpos name="fr_top_mount_pos" joint="fr_top_mount" />
+    <jointvel name="fr_top_mount_vel" joint="fr_top_mount" />
     <jointvel name="fr_wheel_speed" joint="fr_wheel" />
     <jointpos name="fr_lower_arm_angle" joint="fr_lower_arm" />
     <framepos name="fr_wheel_pos" objtype="site" objname="fr_wheel_center" />
@@ -259,6 +321,8 @@
     <tendonpos name="rl_damper_length" tendon="rl_coilover" />
     <tendonvel name="rl_damper_velocity" tendon="rl_coilover" />
     <actuatorfrc name="rl_coilover_force" actuator="rl_coilover" />
+    <jointpos name="rl_top_mount_pos" joint="rl_top_mount" />
+    <jointvel name="rl_top_mount_vel" joint="rl_top_mount" />
     <jointvel name="rl_wheel_speed" joint="rl_wheel" />
     <jointpos name="rl_lower_arm_angle" joint="rl_lower_arm" />
     <framepos name="rl_wheel_pos" objtype="site" objname="rl_wheel_center" />
@@ -268,6 +332,8 @@
     <tendonpos name="rr_damper_length" tendon="rr_coilover" />
     <tendonvel name="rr_damper_velocity" tendon="rr_coilover" />
     <actuatorfrc name="rr_coilover_force" actuator="rr_coilover" />
+    <jointpos name="rr_top_mount_pos" joint="rr_top_mount" />
+    <jointvel name="rr_top_mount_vel" joint="rr_top_mount" />
     <jointvel name="rr_wheel_speed" joint="rr_wheel" />
     <jointpos name="rr_lower_arm_angle" joint="rr_lower_arm" />
     <framepos name="rr_wheel_pos" objtype="site" objname="rr_wheel_center" />

@@ -33,12 +33,30 @@
       <default class="coilover">
         <tendon width="0.012" rgba="0.9 0.6 0.1 1" />
       </default>
+      <default class="front_bushing_radial">
+        <joint type="slide" stiffness="3.6e+06" damping="9000" armature="4.05285" />
+      </default>
+      <default class="front_bushing_axial">
+        <joint type="slide" stiffness="800000" damping="2000" armature="0.900633" />
+      </default>
+      <default class="front_top_mount">
+        <joint type="slide" stiffness="2e+06" damping="2000" armature="15.52" />
+      </default>
+      <default class="rear_bushing_radial">
+        <joint type="slide" stiffness="3.6e+06" damping="9000" armature="4.05285" />
+      </default>
+      <default class="rear_bushing_axial">
+        <joint type="slide" stiffness="800000" damping="2000" armature="0.900633" />
+      </default>
+      <default class="rear_top_mount">
+        <joint type="slide" stiffness="2e+06" damping="2000" armature="13.24" />
+      </default>
     </default>
   </default>
   <worldbody>
     <body name="chassis" pos="-1.474 0 0.72" childclass="pickup">
       <freejoint name="chassis_free" />
-      <inertial pos="-0.00114352 0 0.000361676" mass="1933.5" diaginertia="1160 5580 5620" />
+      <inertial pos="-0.000384037 0 0.000575849" mass="1929.5" diaginertia="1160 5580 5620" />
       <geom name="body" type="box" class="chassis" pos="-0.3675 0 0" size="2.9425 0.7105 0.18" />
       <site name="imu" pos="0 0 0" size="0.02" rgba="0 1 0 1" />
       <body name="rack" pos="1.474 0 -0.4662">
@@ -59,7 +77,10 @@
         </body>
       </body>
       <body name="fl_lower_arm" pos="1.674 0.3343 -0.5021">
-        <joint name="fl_lower_arm" class="arm" axis="1 0 0" range="-0.350524 0.333728" />
+        <joint name="fl_lower_arm_bushing_axial" class="front_bushing_axial" axis="1 0 0" />
+        <joint name="fl_lower_arm_bushing_radial_h" class="front_bushing_radial" axis="0 -1 0" />
+        <joint name="fl_lower_arm_bushing_radial_v" class="front_bushing_radial" axis="0 0 1" />
+        <joint name="fl_lower_arm" class="arm" axis="1 0 0" range="-0.350524 0.333728" stiffness="172" damping="0.75" />
         <inertial pos="-0.2 0.2146 -0.00605" mass="3.9" fullinertia="0.0601663 0.0522972 0.112119 0 0 0.00168783" />
         <geom name="fl_lca_front_link" class="link" fromto="0 0 0 -0.2 0.4292 -0.0121" />
         <geom name="fl_lca_rear_link" class="link" fromto="-0.4 0 0 -0.2 0.4292 -0.0121" />
@@ -81,16 +102,26 @@
         </body>
       </body>
       <body name="fl_upper_arm" pos="1.624 0.4295 -0.1878">
-        <joint name="fl_upper_arm" class="arm" axis="1 0 0" />
+        <joint name="fl_upper_arm_bushing_axial" class="front_bushing_axial" axis="1 0 0" />
+        <joint name="fl_upper_arm_bushing_radial_h" class="front_bushing_radial" axis="0 -1 0" />
+        <joint name="fl_upper_arm_bushing_radial_v" class="front_bushing_radial" axis="0 0 1" />
+        <joint name="fl_upper_arm" class="arm" axis="1 0 0" stiffness="172" damping="0.75" />
         <inertial pos="-0.164 0.1395 0.0197" mass="2.6" fullinertia="0.0173683 0.0201726 0.0367018 0.0016926 0.000239027 -0.00238173" />
         <geom name="fl_uca_front_link" class="link" fromto="0 0 0 -0.178 0.279 0.0394" />
         <geom name="fl_uca_rear_link" class="link" fromto="-0.3 0 0 -0.178 0.279 0.0394" />
         <site name="fl_upper_arm_ball" pos="-0.178 0.279 0.0394" />
       </body>
-      <site name="fl_coilover_chassis" pos="1.474 0.5733 -0.109" />
+      <body name="fl_top_mount" pos="1.474 0.5733 -0.109">
+        <joint name="fl_top_mount" class="front_top_mount" axis="0 -0.138952 0.990299" springref="-0.0043937" />
+        <inertial pos="0 0 0" mass="1" diaginertia="0.001 0.001 0.001" />
+        <site name="fl_coilover_chassis" pos="0 0 0" />
+      </body>
       <site name="fl_sprung_imu" pos="1.474 0.3343 -0.1878" size="0.015" rgba="0 1 0 1" />
       <body name="fr_lower_arm" pos="1.674 -0.3343 -0.5021">
-        <joint name="fr_lower_arm" class="arm" axis="-1 0 0" range="-0.350524 0.333728" />
+        <joint name="fr_lower_arm_bushing_axial" class="front_bushing_axial" axis="1 0 0" />
+        <joint name="fr_lower_arm_bushing_radial_h" class="front_bushing_radial" axis="0 1 0" />
+        <joint name="fr_lower_arm_bushing_radial_v" class="front_bushing_radial" axis="0 0 1" />
+        <joint name="fr_lower_arm" class="arm" axis="-1 0 0" range="-0.350524 0.333728" stiffness="172" damping="0.75" />
         <inertial pos="-0.2 -0.2146 -0.00605" mass="3.9" fullinertia="0.0601663 0.0522972 0.112119 0 0 -0.00168783" />
         <geom name="fr_lca_front_link" class="link" fromto="0 0 0 -0.2 -0.4292 -0.0121" />
         <geom name="fr_lca_rear_link" class="link" fromto="-0.4 0 0 -0.2 -0.4292 -0.0121" />
@@ -112,16 +143,26 @@
         </body>
       </body>
       <body name="fr_upper_arm" pos="1.624 -0.4295 -0.1878">
-        <joint name="fr_upper_arm" class="arm" axis="-1 0 0" />
+        <joint name="fr_upper_arm_bushing_axial" class="front_bushing_axial" axis="1 0 0" />
+        <joint name="fr_upper_arm_bushing_radial_h" class="front_bushing_radial" axis="0 1 0" />
+        <joint name="fr_upper_arm_bushing_radial_v" class="front_bushing_radial" axis="0 0 1" />
+        <joint name="fr_upper_arm" class="arm" axis="-1 0 0" stiffness="172" damping="0.75" />
         <inertial pos="-0.164 -0.1395 0.0197" mass="2.6" fullinertia="0.0173683 0.0201726 0.0367018 -0.0016926 0.000239027 0.00238173" />
         <geom name="fr_uca_front_link" class="link" fromto="0 0 0 -0.178 -0.279 0.0394" />
         <geom name="fr_uca_rear_link" class="link" fromto="-0.3 0 0 -0.178 -0.279 0.0394" />
         <site name="fr_upper_arm_ball" pos="-0.178 -0.279 0.0394" />
       </body>
-      <site name="fr_coilover_chassis" pos="1.474 -0.5733 -0.109" />
+      <body name="fr_top_mount" pos="1.474 -0.5733 -0.109">
+        <joint name="fr_top_mount" class="front_top_mount" axis="0 0.138952 0.990299" springref="-0.0043937" />
+        <inertial pos="0 0 0" mass="1" diaginertia="0.001 0.001 0.001" />
+        <site name="fr_coilover_chassis" pos="0 0 0" />
+      </body>
       <site name="fr_sprung_imu" pos="1.474 -0.3343 -0.1878" size="0.015" rgba="0 1 0 1" />
       <body name="rl_lower_arm" pos="-2.009 0.3343 -0.475">
-        <joint name="rl_lower_arm" class="arm" axis="1 0 0" range="-0.349547 0.328839" />
+        <joint name="rl_lower_arm_bushing_axial" class="rear_bushing_axial" axis="1 0 0" />
+        <joint name="rl_lower_arm_bushing_radial_h" class="rear_bushing_radial" axis="0 -1 0" />
+        <joint name="rl_lower_arm_bushing_radial_v" class="rear_bushing_radial" axis="0 0 1" />
+        <joint name="rl_lower_arm" class="arm" axis="1 0 0" range="-0.349547 0.328839" stiffness="172" damping="0.75" />
         <inertial pos="-0.2 0.2146 -0.01705" mass="4.8" fullinertia="0.0744574 0.0647723 0.137992 0 0 0.00585429" />
         <geom name="rl_lca_front_link" class="link" fromto="0 0 0 -0.2 0.4292 -0.0341" />
         <geom name="rl_lca_rear_link" class="link" fromto="-0.4 0 0 -0.2 0.4292 -0.0341" />
@@ -143,7 +184,10 @@
         </body>
       </body>
       <body name="rl_upper_arm" pos="-2.059 0.4295 -0.1788">
-        <joint name="rl_upper_arm" class="arm" axis="1 0 0" />
+        <joint name="rl_upper_arm_bushing_axial" class="rear_bushing_axial" axis="1 0 0" />
+        <joint name="rl_upper_arm_bushing_radial_h" class="rear_bushing_radial" axis="0 -1 0" />
+        <joint name="rl_upper_arm_bushing_radial_v" class="rear_bushing_radial" axis="0 0 1" />
+        <joint name="rl_upper_arm" class="arm" axis="1 0 0" stiffness="172" damping="0.75" />
         <inertial pos="-0.15 0.1395 0.01775" mass="3.2" fullinertia="0.0212985 0.0245409 0.0449624 0 0 -0.0026412" />
         <geom name="rl_uca_front_link" class="link" fromto="0 0 0 -0.15 0.279 0.0355" />
         <geom name="rl_uca_rear_link" class="link" fromto="-0.3 0 0 -0.15 0.279 0.0355" />
@@ -155,10 +199,17 @@
         <geom name="rl_tie_rod" class="link" fromto="0 0 0 0 0.4009 -0.0207" />
         <site name="rl_tie_rod_outer" pos="0 0.4009 -0.0207" />
       </body>
-      <site name="rl_coilover_chassis" pos="-2.209 0.5733 -0.0969" />
+      <body name="rl_top_mount" pos="-2.209 0.5733 -0.0969">
+        <joint name="rl_top_mount" class="rear_top_mount" axis="0 -0.138952 0.990299" springref="-0.00298571" />
+        <inertial pos="0 0 0" mass="1" diaginertia="0.001 0.001 0.001" />
+        <site name="rl_coilover_chassis" pos="0 0 0" />
+      </body>
       <site name="rl_sprung_imu" pos="-2.209 0.3343 -0.1788" size="0.015" rgba="0 1 0 1" />
       <body name="rr_lower_arm" pos="-2.009 -0.3343 -0.475">
-        <joint name="rr_lower_arm" class="arm" axis="-1 0 0" range="-0.349547 0.328839" />
+        <joint name="rr_lower_arm_bushing_axial" class="rear_bushing_axial" axis="1 0 0" />
+        <joint name="rr_lower_arm_bushing_radial_h" class="rear_bushing_radial" axis="0 1 0" />
+        <joint name="rr_lower_arm_bushing_radial_v" class="rear_bushing_radial" axis="0 0 1" />
+        <joint name="rr_lower_arm" class="arm" axis="-1 0 0" range="-0.349547 0.328839" stiffness="172" damping="0.75" />
         <inertial pos="-0.2 -0.2146 -0.01705" mass="4.8" fullinertia="0.0744574 0.0647723 0.137992 0 0 -0.00585429" />
         <geom name="rr_lca_front_link" class="link" fromto="0 0 0 -0.2 -0.4292 -0.0341" />
         <geom name="rr_lca_rear_link" class="link" fromto="-0.4 0 0 -0.2 -0.4292 -0.0341" />
@@ -180,7 +231,10 @@
         </body>
       </body>
       <body name="rr_upper_arm" pos="-2.059 -0.4295 -0.1788">
-        <joint name="rr_upper_arm" class="arm" axis="-1 0 0" />
+        <joint name="rr_upper_arm_bushing_axial" class="rear_bushing_axial" axis="1 0 0" />
+        <joint name="rr_upper_arm_bushing_radial_h" class="rear_bushing_radial" axis="0 1 0" />
+        <joint name="rr_upper_arm_bushing_radial_v" class="rear_bushing_radial" axis="0 0 1" />
+        <joint name="rr_upper_arm" class="arm" axis="-1 0 0" stiffness="172" damping="0.75" />
         <inertial pos="-0.15 -0.1395 0.01775" mass="3.2" fullinertia="0.0212985 0.0245409 0.0449624 0 0 0.0026412" />
         <geom name="rr_uca_front_link" class="link" fromto="0 0 0 -0.15 -0.279 0.0355" />
         <geom name="rr_uca_rear_link" class="link" fromto="-0.3 0 0 -0.15 -0.279 0.0355" />
@@ -192,24 +246,28 @@
         <geom name="rr_tie_rod" class="link" fromto="0 0 0 0 -0.4009 -0.0207" />
         <site name="rr_tie_rod_outer" pos="0 -0.4009 -0.0207" />
       </body>
-      <site name="rr_coilover_chassis" pos="-2.209 -0.5733 -0.0969" />
+      <body name="rr_top_mount" pos="-2.209 -0.5733 -0.0969">
+        <joint name="rr_top_mount" class="rear_top_mount" axis="0 0.138952 0.990299" springref="-0.00298571" />
+        <inertial pos="0 0 0" mass="1" diaginertia="0.001 0.001 0.001" />
+        <site name="rr_coilover_chassis" pos="0 0 0" />
+      </body>
       <site name="rr_sprung_imu" pos="-2.209 -0.3343 -0.1788" size="0.015" rgba="0 1 0 1" />
     </body>
   </worldbody>
   <tendon>
-    <spatial name="fl_coilover" class="coilover" stiffness="86300" springlength="0.48221" damping="5160">
+    <spatial name="fl_coilover" class="coilover" stiffness="86300" springlength="0.48181" damping="5160">
       <site site="fl_coilover_chassis" />
       <site site="fl_coilover_arm" />
     </spatial>
-    <spatial name="fr_coilover" class="coilover" stiffness="86300" springlength="0.48221" damping="5160">
+    <spatial name="fr_coilover" class="coilover" stiffness="86300" springlength="0.48181" damping="5160">
       <site site="fr_coilover_chassis" />
       <site site="fr_coilover_arm" />
     </spatial>
-    <spatial name="rl_coilover" class="coilover" stiffness="93400" springlength="0.44448" damping="4460">
+    <spatial name="rl_coilover" class="coilover" stiffness="93400" springlength="0.44392" damping="4460">
       <site site="rl_coilover_chassis" />
       <site site="rl_coilover_arm" />
     </spatial>
-    <spatial name="rr_coilover" class="coilover" stiffness="93400" springlength="0.44448" damping="4460">
+    <spatial name="rr_coilover" class="coilover" stiffness="93400" springlength="0.44392" damping="4460">
       <site site="rr_coilover_chassis" />
       <site site="rr_coilover_arm" />
     </spatial>
@@ -241,6 +299,8 @@
     <tendonpos name="fl_damper_length" tendon="fl_coilover" />
     <tendonvel name="fl_damper_velocity" tendon="fl_coilover" />
     <actuatorfrc name="fl_coilover_force" actuator="fl_coilover" />
+    <jointpos name="fl_top_mount_pos" joint="fl_top_mount" />
+    <jointvel name="fl_top_mount_vel" joint="fl_top_mount" />
     <jointvel name="fl_wheel_speed" joint="fl_wheel" />
     <jointpos name="fl_lower_arm_angle" joint="fl_lower_arm" />
     <framepos name="fl_wheel_pos" objtype="site" objname="fl_wheel_center" />
@@ -250,6 +310,8 @@
     <tendonpos name="fr_damper_length" tendon="fr_coilover" />
     <tendonvel name="fr_damper_velocity" tendon="fr_coilover" />
     <actuatorfrc name="fr_coilover_force" actuator="fr_coilover" />
+    <jointpos name="fr_top_mount_pos" joint="fr_top_mount" />
+    <jointvel name="fr_top_mount_vel" joint="fr_top_mount" />
     <jointvel name="fr_wheel_speed" joint="fr_wheel" />
     <jointpos name="fr_lower_arm_angle" joint="fr_lower_arm" />
     <framepos name="fr_wheel_pos" objtype="site" objname="fr_wheel_center" />
@@ -259,6 +321,8 @@
     <tendonpos name="rl_damper_length" tendon="rl_coilover" />
     <tendonvel name="rl_damper_velocity" tendon="rl_coilover" />
     <actuatorfrc name="rl_coilover_force" actuator="rl_coilover" />
+    <jointpos name="rl_top_mount_pos" joint="rl_top_mount" />
+    <jointvel name="rl_top_mount_vel" joint="rl_top_mount" />
     <jointvel name="rl_wheel_speed" joint="rl_wheel" />
     <jointpos name="rl_lower_arm_angle" joint="rl_lower_arm" />
     <framepos name="rl_wheel_pos" objtype="site" objname="rl_wheel_center" />
@@ -268,6 +332,8 @@
     <tendonpos name="rr_damper_length" tendon="rr_coilover" />
     <tendonvel name="rr_damper_velocity" tendon="rr_coilover" />
     <actuatorfrc name="rr_coilover_force" actuator="rr_coilover" />
+    <jointpos name="rr_top_mount_pos" joint="rr_top_mount" />
+    <jointvel name="rr_top_mount_vel" joint="rr_top_mount" />
     <jointvel name="rr_wheel_speed" joint="rr_wheel" />
     <jointpos name="rr_lower_arm_angle" joint="rr_lower_arm" />
     <framepos name="rr_wheel_pos" objtype="site" objname="rr_wheel_center" />

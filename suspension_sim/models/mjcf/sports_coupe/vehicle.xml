@@ -33,12 +33,30 @@
       <default class="coilover">
         <tendon width="0.012" rgba="0.9 0.6 0.1 1" />
       </default>
+      <default class="front_bushing_radial">
+        <joint type="slide" stiffness="5e+06" damping="12000" armature="5.62895" />
+      </default>
+      <default class="front_bushing_axial">
+        <joint type="slide" stiffness="1.4e+06" damping="3500" armature="1.57611" />
+      </default>
+      <default class="front_top_mount">
+        <joint type="slide" stiffness="2e+06" damping="2000" armature="11" />
+      </default>
+      <default class="rear_bushing_radial">
+        <joint type="slide" stiffness="5e+06" damping="12000" armature="5.62895" />
+      </default>
+      <default class="rear_bushing_axial">
+        <joint type="slide" stiffness="1.4e+06" damping="3500" armature="1.57611" />
+      </default>
+      <default class="rear_top_mount">
+        <joint type="slide" stiffness="2e+06" damping="2000" armature="14.32" />
+      </default>
     </default>
   </default>
   <worldbody>
     <body name="chassis" pos="-1.355 0 0.45" childclass="sports_coupe">
       <freejoint name="chassis_free" />
-      <inertial pos="-0.0015219 0 0.000325608" mass="1335.5" diaginertia="493 2090 2250" />
+      <inertial pos="-0.00184191 0 0.000301502" mass="1331.5" diaginertia="493 2090 2250" />
       <geom name="body" type="box" class="chassis" pos="0.105 0 0" size="2.19 0.63035 0.1125" />
       <site name="imu" pos="0 0 0" size="0.02" rgba="0 1 0 1" />
       <body name="rack" pos="1.355 0 -0.2899">
@@ -59,7 +77,10 @@
         </body>
       </body>
       <body name="fl_lower_arm" pos="1.525 0.3089 -0.3258">
-        <joint name="fl_lower_arm" class="arm" axis="1 0 0" range="-0.364569 0.355827" />
+        <joint name="fl_lower_arm_bushing_axial" class="front_bushing_axial" axis="1 0 0" />
+        <joint name="fl_lower_arm_bushing_radial_h" class="front_bushing_radial" axis="0 -1 0" />
+        <joint name="fl_lower_arm_bushing_radial_v" class="front_bushing_radial" axis="0 0 1" />
+        <joint name="fl_lower_arm" class="arm" axis="1 0 0" range="-0.364569 0.355827" stiffness="172" damping="0.65" />
         <inertial pos="-0.17 0.1818 0.0034" mass="2.4" fullinertia="0.0266038 0.0232828 0.0497146 0 0 -0.000494496" />
         <geom name="fl_lca_front_link" class="link" fromto="0 0 0 -0.17 0.3636 0.0068" />
         <geom name="fl_lca_rear_link" class="link" fromto="-0.34 0 0 -0.17 0.3636 0.0068" />
@@ -81,16 +102,26 @@
         </body>
       </body>
       <body name="fl_upper_arm" pos="1.485 0.3812 0.004">
-        <joint name="fl_upper_arm" class="arm" axis="1 0 0" />
+        <joint name="fl_upper_arm_bushing_axial" class="front_bushing_axial" axis="1 0 0" />
+        <joint name="fl_upper_arm_bushing_radial_h" class="front_bushing_radial" axis="0 -1 0" />
+        <joint name="fl_upper_arm_bushing_radial_v" class="front_bushing_radial" axis="0 0 1" />
+        <joint name="fl_upper_arm" class="arm" axis="1 0 0" stiffness="172" damping="0.65" />
         <inertial pos="-0.144 0.11815 0.0315" mass="1.6" fullinertia="0.00807663 0.00974947 0.0166653 0.000882187 0.0002352 -0.00198492" />
         <geom name="fl_uca_front_link" class="link" fromto="0 0 0 -0.158 0.2363 0.063" />
         <geom name="fl_uca_rear_link" class="link" fromto="-0.26 0 0 -0.158 0.2363 0.063" />
         <site name="fl_upper_arm_ball" pos="-0.158 0.2363 0.063" />
       </body>
-      <site name="fl_coilover_chassis" pos="1.355 0.5144 0.0009" />
+      <body name="fl_top_mount" pos="1.355 0.5144 0.0009">
+        <joint name="fl_top_mount" class="front_top_mount" axis="0 -0.138994 0.990293" springref="-0.00233305" />
+        <inertial pos="0 0 0" mass="1" diaginertia="0.001 0.001 0.001" />
+        <site name="fl_coilover_chassis" pos="0 0 0" />
+      </body>
       <site name="fl_sprung_imu" pos="1.355 0.3089 0.004" size="0.015" rgba="0 1 0 1" />
       <body name="fr_lower_arm" pos="1.525 -0.3089 -0.3258">
-        <joint name="fr_lower_arm" class="arm" axis="-1 0 0" range="-0.364569 0.355827" />
+        <joint name="fr_lower_arm_bushing_axial" class="front_bushing_axial" axis="1 0 0" />
+        <joint name="fr_lower_arm_bushing_radial_h" class="front_bushing_radial" axis="0 1 0" />
+        <joint name="fr_lower_arm_bushing_radial_v" class="front_bushing_radial" axis="0 0 1" />
+        <joint name="fr_lower_arm" class="arm" axis="-1 0 0" range="-0.364569 0.355827" stiffness="172" damping="0.65" />
         <inertial pos="-0.17 -0.1818 0.0034" mass="2.4" fullinertia="0.0266038 0.0232828 0.0497146 0 0 0.000494496" />
         <geom name="fr_lca_front_link" class="link" fromto="0 0 0 -0.17 -0.3636 0.0068" />
         <geom name="fr_lca_rear_link" class="link" fromto="-0.34 0 0 -0.17 -0.3636 0.0068" />
@@ -112,16 +143,26 @@
         </body>
       </body>
       <body name="fr_upper_arm" pos="1.485 -0.3812 0.004">
-        <joint name="fr_upper_arm" class="arm" axis="-1 0 0" />
+        <joint name="fr_upper_arm_bushing_axial" class="front_bushing_axial" axis="1 0 0" />
+        <joint name="fr_upper_arm_bushing_radial_h" class="front_bushing_radial" axis="0 1 0" />
+        <joint name="fr_upper_arm_bushing_radial_v" class="front_bushing_radial" axis="0 0 1" />
+        <joint name="fr_upper_arm" class="arm" axis="-1 0 0" stiffness="172" damping="0.65" />
         <inertial pos="-0.144 -0.11815 0.0315" mass="1.6" fullinertia="0.00807663 0.00974947 0.0166653 -0.000882187 0.0002352 0.00198492" />
         <geom name="fr_uca_front_link" class="link" fromto="0 0 0 -0.158 -0.2363 0.063" />
         <geom name="fr_uca_rear_link" class="link" fromto="-0.26 0 0 -0.158 -0.2363 0.063" />
         <site name="fr_upper_arm_ball" pos="-0.158 -0.2363 0.063" />
       </body>
-      <site name="fr_coilover_chassis" pos="1.355 -0.5144 0.0009" />
+      <body name="fr_top_mount" pos="1.355 -0.5144 0.0009">
+        <joint name="fr_top_mount" class="front_top_mount" axis="0 0.138994 0.990293" springref="-0.00233305" />
+        <inertial pos="0 0 0" mass="1" diaginertia="0.001 0.001 0.001" />
+        <site name="fr_coilover_chassis" pos="0 0 0" />
+      </body>
       <site name="fr_sprung_imu" pos="1.355 -0.3089 0.004" size="0.015" rgba="0 1 0 1" />
       <body name="rl_lower_arm" pos="-0.975 0.3141 -0.3022">
-        <joint name="rl_lower_arm" class="arm" axis="1 0 0" range="-0.360279 0.348386" />
+        <joint name="rl_lower_arm_bushing_axial" class="rear_bushing_axial" axis="1 0 0" />
+        <joint name="rl_lower_arm_bushing_radial_h" class="rear_bushing_radial" axis="0 -1 0" />
+        <joint name="rl_lower_arm_bushing_radial_v" class="rear_bushing_radial" axis="0 0 1" />
+        <joint name="rl_lower_arm" class="arm" axis="1 0 0" range="-0.360279 0.348386" stiffness="172" damping="0.65" />
         <inertial pos="-0.17 0.1842 -0.003" mass="2.64" fullinertia="0.030035 0.0256089 0.055459 0 0 0.000486288" />
         <geom name="rl_lca_front_link" class="link" fromto="0 0 0 -0.17 0.3684 -0.006" />
         <geom name="rl_lca_rear_link" class="link" fromto="-0.34 0 0 -0.17 0.3684 -0.006" />
@@ -143,7 +184,10 @@
         </body>
       </body>
       <body name="rl_upper_arm" pos="-1.015 0.388 0.0186">
-        <joint name="rl_upper_arm" class="arm" axis="1 0 0" />
+        <joint name="rl_upper_arm_bushing_axial" class="rear_bushing_axial" axis="1 0 0" />
+        <joint name="rl_upper_arm_bushing_radial_h" class="rear_bushing_radial" axis="0 -1 0" />
+        <joint name="rl_upper_arm_bushing_radial_v" class="rear_bushing_radial" axis="0 0 1" />
+        <joint name="rl_upper_arm" class="arm" axis="1 0 0" stiffness="172" damping="0.65" />
         <inertial pos="-0.13 0.11975 0.0296" mass="1.76" fullinertia="0.00903949 0.0105413 0.0184401 0 0 -0.0020795" />
         <geom name="rl_uca_front_link" class="link" fromto="0 0 0 -0.13 0.2395 0.0592" />
         <geom name="rl_uca_rear_link" class="link" fromto="-0.26 0 0 -0.13 0.2395 0.0592" />
@@ -155,10 +199,17 @@
         <geom name="rl_tie_rod" class="link" fromto="0 0 0 0 0.3399 0.0058" />
         <site name="rl_tie_rod_outer" pos="0 0.3399 0.0058" />
       </body>
-      <site name="rl_coilover_chassis" pos="-1.145 0.5229 0.0158" />
+      <body name="rl_top_mount" pos="-1.145 0.5229 0.0158">
+        <joint name="rl_top_mount" class="rear_top_mount" axis="0 -0.138994 0.990293" springref="-0.00278147" />
+        <inertial pos="0 0 0" mass="1" diaginertia="0.001 0.001 0.001" />
+        <site name="rl_coilover_chassis" pos="0 0 0" />
+      </body>
       <site name="rl_sprung_imu" pos="-1.145 0.3141 0.0186" size="0.015" rgba="0 1 0 1" />
       <body name="rr_lower_arm" pos="-0.975 -0.3141 -0.3022">
-        <joint name="rr_lower_arm" class="arm" axis="-1 0 0" range="-0.360279 0.348386" />
+        <joint name="rr_lower_arm_bushing_axial" class="rear_bushing_axial" axis="1 0 0" />
+        <joint name="rr_lower_arm_bushing_radial_h" class="rear_bushing_radial" axis="0 1 0" />
+        <joint name="rr_lower_arm_bushing_radial_v" class="rear_bushing_radial" axis="0 0 1" />
+        <joint name="rr_lower_arm" class="arm" axis="-1 0 0" range="-0.360279 0.348386" stiffness="172" damping="0.65" />
         <inertial pos="-0.17 -0.1842 -0.003" mass="2.64" fullinertia="0.030035 0.0256089 0.055459 0 0 -0.000486288" />
         <geom name="rr_lca_front_link" class="link" fromto="0 0 0 -0.17 -0.3684 -0.006" />
         <geom name="rr_lca_rear_link" class="link" fromto="-0.34 0 0 -0.17 -0.3684 -0.006" />
@@ -180,7 +231,10 @@
         </body>
       </body>
       <body name="rr_upper_arm" pos="-1.015 -0.388 0.0186">
-        <joint name="rr_upper_arm" class="arm" axis="-1 0 0" />
+        <joint name="rr_upper_arm_bushing_axial" class="rear_bushing_axial" axis="1 0 0" />
+        <joint name="rr_upper_arm_bushing_radial_h" class="rear_bushing_radial" axis="0 1 0" />
+        <joint name="rr_upper_arm_bushing_radial_v" class="rear_bushing_radial" axis="0 0 1" />
+        <joint name="rr_upper_arm" class="arm" axis="-1 0 0" stiffness="172" damping="0.65" />
         <inertial pos="-0.13 -0.11975 0.0296" mass="1.76" fullinertia="0.00903949 0.0105413 0.0184401 0 0 0.0020795" />
         <geom name="rr_uca_front_link" class="link" fromto="0 0 0 -0.13 -0.2395 0.0592" />
         <geom name="rr_uca_rear_link" class="link" fromto="-0.26 0 0 -0.13 -0.2395 0.0592" />
@@ -192,24 +246,28 @@
         <geom name="rr_tie_rod" class="link" fromto="0 0 0 0 -0.3399 0.0058" />
         <site name="rr_tie_rod_outer" pos="0 -0.3399 0.0058" />
       </body>
-      <site name="rr_coilover_chassis" pos="-1.145 -0.5229 0.0158" />
+      <body name="rr_top_mount" pos="-1.145 -0.5229 0.0158">
+        <joint name="rr_top_mount" class="rear_top_mount" axis="0 0.138994 0.990293" springref="-0.00278147" />
+        <inertial pos="0 0 0" mass="1" diaginertia="0.001 0.001 0.001" />
+        <site name="rr_coilover_chassis" pos="0 0 0" />
+      </body>
       <site name="rr_sprung_imu" pos="-1.145 -0.3141 0.0186" size="0.015" rgba="0 1 0 1" />
     </body>
   </worldbody>
   <tendon>
-    <spatial name="fl_coilover" class="coilover" stiffness="87400" springlength="0.35349" damping="4500">
+    <spatial name="fl_coilover" class="coilover" stiffness="87400" springlength="0.3534" damping="4500">
       <site site="fl_coilover_chassis" />
       <site site="fl_coilover_arm" />
     </spatial>
-    <spatial name="fr_coilover" class="coilover" stiffness="87400" springlength="0.35349" damping="4500">
+    <spatial name="fr_coilover" class="coilover" stiffness="87400" springlength="0.3534" damping="4500">
       <site site="fr_coilover_chassis" />
       <site site="fr_coilover_arm" />
     </spatial>
-    <spatial name="rl_coilover" class="coilover" stiffness="122000" springlength="0.34574" damping="5740">
+    <spatial name="rl_coilover" class="coilover" stiffness="122000" springlength="0.34561" damping="5740">
       <site site="rl_coilover_chassis" />
       <site site="rl_coilover_arm" />
     </spatial>
-    <spatial name="rr_coilover" class="coilover" stiffness="122000" springlength="0.34574" damping="5740">
+    <spatial name="rr_coilover" class="coilover" stiffness="122000" springlength="0.34561" damping="5740">
       <site site="rr_coilover_chassis" />
       <site site="rr_coilover_arm" />
     </spatial>
@@ -241,6 +299,8 @@
     <tendonpos name="fl_damper_length" tendon="fl_coilover" />
     <tendonvel name="fl_damper_velocity" tendon="fl_coilover" />
     <actuatorfrc name="fl_coilover_force" actuator="fl_coilover" />
+    <jointpos name="fl_top_mount_pos" joint="fl_top_mount" />
+    <jointvel name="fl_top_mount_vel" joint="fl_top_mount" />
     <jointvel name="fl_wheel_speed" joint="fl_wheel" />
     <jointpos name="fl_lower_arm_angle" joint="fl_lower_arm" />
     <framepos name="fl_wheel_pos" objtype="site" objname="fl_wheel_center" />
@@ -250,6 +310,8 @@
     <tendonpos name="fr_damper_length" tendon="fr_coilover" />
     <tendonvel name="fr_damper_velocity" tendon="fr_coilover" />
     <actuatorfrc name="fr_coilover_force" actuator="fr_coilover" />
+    <jointpos name="fr_top_mount_pos" joint="fr_top_mount" />
+    <jointvel name="fr_top_mount_vel" joint="fr_top_mount" />
     <jointvel name="fr_wheel_speed" joint="fr_wheel" />
     <jointpos name="fr_lower_arm_angle" joint="fr_lower_arm" />
     <framepos name="fr_wheel_pos" objtype="site" objname="fr_wheel_center" />
@@ -259,6 +321,8 @@
     <tendonpos name="rl_damper_length" tendon="rl_coilover" />
     <tendonvel name="rl_damper_velocity" tendon="rl_coilover" />
     <actuatorfrc name="rl_coilover_force" actuator="rl_coilover" />
+    <jointpos name="rl_top_mount_pos" joint="rl_top_mount" />
+    <jointvel name="rl_top_mount_vel" joint="rl_top_mount" />
     <jointvel name="rl_wheel_speed" joint="rl_wheel" />
     <jointpos name="rl_lower_arm_angle" joint="rl_lower_arm" />
     <framepos name="rl_wheel_pos" objtype="site" objname="rl_wheel_center" />
@@ -268,6 +332,8 @@
     <tendonpos name="rr_damper_length" tendon="rr_coilover" />
     <tendonvel name="rr_damper_velocity" tendon="rr_coilover" />
     <actuatorfrc name="rr_coilover_force" actuator="rr_coilover" />
+    <jointpos name="rr_top_mount_pos" joint="rr_top_mount" />
+    <jointvel name="rr_top_mount_vel" joint="rr_top_mount" />
     <jointvel name="rr_wheel_speed" joint="rr_wheel" />
     <jointpos name="rr_lower_arm_angle" joint="rr_lower_arm" />
     <framepos name="rr_wheel_pos" objtype="site" objname="rr_wheel_center" />
