@@ -41,6 +41,7 @@ import numpy as np
 import pinocchio as pin
 
 from suspension_sim.channels import measurands
+from suspension_sim.elasto import rigid
 from suspension_sim.mjcf import CORNERS, build_vehicle_xml
 from suspension_sim.rawrun import sensor_slices
 from suspension_sim.road import RoadSpec
@@ -549,7 +550,11 @@ def _pct(value: float, reference: float, floor: float) -> float:
 
 
 def crosscheck(vehicle: Vehicle) -> dict[str, CornerAgreement]:
-    """Kinematics, Pinocchio vs MuJoCo, SLLM exact mode vs Pinocchio, estimation mode; per corner."""
+    """Kinematics, Pinocchio vs MuJoCo, SLLM exact mode vs Pinocchio, estimation mode; per corner.
+
+    All on the rigid linkage (:func:`suspension_sim.elasto.rigid`): the SLLM and Pinocchio's import know no
+    bushings, top mounts or drop links (joint stiffness, the mount's body between coil-over and chassis)."""
+    vehicle = rigid(vehicle)
     vm = vehicle_model(vehicle)
     kin = kinematics_error(vehicle)
     runs = simulate_runs(vehicle)

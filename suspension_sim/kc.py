@@ -45,7 +45,9 @@ Conventions (ISO 8855 axes: X forward, Y left, Z up; every quantity per wheel un
   ``cot d_o,ideal = cot d_i + track / L``
   (100 %: true Ackermann, 0 %: parallel steer, < 0: anti-Ackermann);
 * motion ratio ``MR = -dL/dz`` (coil-over length L); wheel rates (N/mm) of ``F_w = F_s(L) MR +
-  c k_arb theta dtheta/dz`` (virtual work, spring and bump stop as in the simulator): ride rate in
+  c k_arb theta dtheta/dz`` (virtual work, spring and bump stop as in the simulator; with compliance the
+  spring in series with the top mount, the bar with its drop links, and the bushings' torsion
+  ``2 k_t (theta_l dtheta_l/dz + theta_u dtheta_u/dz)`` added): ride rate in
   parallel travel (bar untwisted, c = 0), single-wheel rate with the other arm held (c = 1), wheel rate
   in roll (c = 2); roll stiffness (N m/deg, axle, suspension only) ``k_roll track^2 / 2``.
 
@@ -85,6 +87,7 @@ import mujoco
 import numpy as np
 from matplotlib.figure import Figure
 
+from suspension_sim import elasto
 from suspension_sim.fileio import atomic_write, atomic_write_text
 from suspension_sim.kinematics import CornerKinematics, unit
 from suspension_sim.mjcf import CORNERS
@@ -172,25 +175,48 @@ def _rates(kin: CornerKinematics, theta: np.ndarray, rack: np.ndarray, side: str
 
 
 def _spring_force(kin: CornerKinematics, length: np.ndarray) -> np.ndarray:
-    """Coil-over spring and bump-stop force (N, + compression) at coil-over length ``length``."""
+    """Coil-over spring and bump-stop force (N, + compression) at coil-over length ``length``; with a top mount
+    the spring's design preload plus the series rate of spring and mount (:mod:`suspension_sim.elasto`)."""
     a = kin.axle
     stop = kin.design_coilover_length - a.bump_stop_gap_m
-    return a.spring_rate_N_per_m * np.maximum(0.0, a.spring_free_length_m - length) + a.bump_stop_rate_N_per_m * np.maximum(0.0, stop - length)
+    if a.compliance is None:
+        spring = a.spring_rate_N_per_m * np.maximum(0.0, a.spring_free_length_m - length)
+    else:
+        spring = np.maximum(0.0, elasto.design_coilover_preload_N(a) + elasto.series_spring_rate_N_per_m(a) * (kin.design_coilover_length - length))
+    return spring + a.bump_stop_rate_N_per_m * np.maximum(0.0, stop - length)
+
+
+def _upper_arm_angle(kin: CornerKinematics, uca_outer: np.ndarray) -> np.ndarray:
+    """Upper-arm angle (rad) from design about its pivot axis, of the ball joint positions (N, 3)."""
+    u, o = kin.upper_axis, kin.p["uca_front"]
+    r0 = kin.p["uca_outer"] - o
+    r0 = r0 - (r0 @ u) * u
+    r = uca_outer - o
+    r = r - (r @ u)[:, None] * u
+    return np.arctan2(np.cross(r0, r) @ u, r @ r0)
 
 
 def spring_terms(kin: CornerKinematics, theta: np.ndarray, rack: np.ndarray, bar: float) -> dict[str, np.ndarray]:
     """Motion ratio and wheel rate (N/m) at ``theta``; ``bar``: the anti-roll bar's twist per unit of this arm's
-    angle (0 parallel travel, 1 the other arm held, 2 opposite travel)."""
+    angle (0 parallel travel, 1 the other arm held, 2 opposite travel). With compliance the bar has its drop links
+    in series and both arms' bushings add their torsion ``2 k_t theta`` (virtual work, as the bar)."""
     h = D_THETA_RAD
     th = [theta + k * h for k in (-2, -1, 0, 1, 2)]
     poses = [kin.solve_batch(t, rack) for t in th]
     z = [p.points["wheel_center"][:, 2] for p in poses]
     length = [p.coilover_length for p in poses]
+    k_arb = elasto.effective_arb_Nm_per_rad(kin.axle)
+    cc = kin.axle.compliance
+    k_t = 0.0 if cc is None else 2.0 * cc.bushing_torsional_Nm_per_rad
+    upper = [_upper_arm_angle(kin, p.points["uca_outer"]) for p in poses] if k_t else []
 
     def force(i: int) -> np.ndarray:  # at sample i in 1..3, by its neighbours
         dz = z[i + 1] - z[i - 1]
         mr = -(length[i + 1] - length[i - 1]) / dz
-        return _spring_force(kin, length[i]) * mr + bar * kin.axle.anti_roll_bar_Nm_per_rad * th[i] * (2.0 * h) / dz
+        torsion = 0.0
+        if k_t:
+            torsion = k_t * (th[i] * (2.0 * h) + upper[i] * (upper[i + 1] - upper[i - 1])) / dz
+        return _spring_force(kin, length[i]) * mr + bar * k_arb * th[i] * (2.0 * h) / dz + torsion
 
     dz = z[3] - z[1]
     return {"motion_ratio": -(length[3] - length[1]) / dz, "wheel_rate_N_per_m": (force(3) - force(1)) / dz}
@@ -590,8 +616,10 @@ def _csv_text(table: dict[str, np.ndarray]) -> str:
 
 
 def gradient_table(vehicle: Vehicle) -> dict[str, Any]:
-    """The gradient table as a JSON-ready object (``suspension-sim kc --json``)."""
-    return {"vehicle": vehicle.name, "gradients": [g.to_dict() for g in gradients(vehicle)],
+    """The gradient table as a JSON-ready object (``suspension-sim kc --json``): the kinematic gradients, then the
+    compliance ones from the rig (:func:`compliance_gradients`)."""
+    rows = gradients(vehicle) + compliance_gradients(vehicle)
+    return {"vehicle": vehicle.name, "gradients": [g.to_dict() for g in rows],
             "conventions": "ISO 8855 axes; per wheel, left and right; see suspension_sim/kc.py for every definition"}
 
 

@@ -13,7 +13,7 @@ import pytest
 from typer.testing import CliRunner
 
 from datagen.cli import app
-from suspension_sim import kc
+from suspension_sim import elasto, kc
 from suspension_sim.kinematics import CornerKinematics
 from suspension_sim.validate import expected_wheel_rate
 from suspension_sim.vehicle import Hardpoints, Vehicle, load_vehicle, vehicle_names
@@ -175,7 +175,7 @@ def test_design_values_match_the_kinematics(family, name):
         assert g[axle_name, "motion ratio"].left == pytest.approx(kin.motion_ratio(), rel=1e-6)
         assert t["left_motion_ratio"][mid] == pytest.approx(kin.motion_ratio(), rel=1e-6)
         assert 1e3 * g[axle_name, "single-wheel rate"].left == pytest.approx(expected_wheel_rate(v, axle_name), rel=0.01)
-        bar = axle.anti_roll_bar_Nm_per_rad * kin.lower_arm_rate() ** 2
+        bar = elasto.effective_arb_Nm_per_rad(axle) * kin.lower_arm_rate() ** 2
         assert 1e3 * t["left_ride_rate_N_per_mm"][mid] == pytest.approx(expected_wheel_rate(v, axle_name) - bar, rel=0.01)
         for side in kc.SIDES:
             assert t[f"{side}_camber_deg"][mid] == pytest.approx(DEG * axle.static_camber_rad, abs=1e-7)
@@ -248,4 +248,5 @@ def test_kc_cli_table_and_json(tmp_path):
     assert "wrote" in result.stderr
     rows = {(g["axle"], g["name"]): g for g in table["gradients"]}
     assert rows["front", "bump steer"]["unit"] == "deg/m" and rows["front", "Ackermann"]["unit"] == "%"
+    assert rows["front", "lateral force compliance steer"]["unit"] == "deg/kN" and rows["rear", "longitudinal compliance"]["left"] > 0.0
     assert rows["rear", "roll centre height"]["left"] == pytest.approx(_g(load_vehicle("compact"))["rear", "roll centre height"].left)
