@@ -48,9 +48,11 @@ LINK_RADIUS_M = 0.008
 RACK_MASS_KG = 1.5
 ROCKER_MASS_KG = 0.4
 ARM_DAMPING_NM_S_PER_RAD = 0.05  # the "arm" class hinge damping
-# Armature of a bushing slide: k / (2 pi f)^2 puts its mode at f or below, stable at the 1 ms step (a
-# small link on a stiff bushing alone is not); it weighs on the bushing deflection only.
-BUSHING_MODE_HZ = 150.0
+# Armature of a bushing slide: k / (2 pi f)^2 puts its mode at f or below. A small link on a stiff bushing alone
+# is unstable at the 1 ms step, and a light arm on its bushings is a soft anchor for the loop's connect (its
+# violation grows as the effective mass falls): at 60 Hz it is as closed as the rigid linkage's under impulsive
+# steering. It weighs on the bushing deflection only, far above the body and wheel-hop modes.
+BUSHING_MODE_HZ = 60.0
 FRONT_VIEW_COLOR = {"chassis": "0.75 0.12 0.12 0.6", "link": "0.7 0.7 0.72 1", "upright": "0.35 0.35 0.4 1",
                     "wheel": "0.08 0.08 0.08 1", "spring": "0.9 0.6 0.1 1"}
 

@@ -6,6 +6,7 @@ import mujoco
 import numpy as np
 import pytest
 
+from suspension_sim import elasto
 from suspension_sim.control import SpeedController
 from suspension_sim.mjcf import mjcf_dir
 from suspension_sim.road import RoadSpec
@@ -91,7 +92,8 @@ def test_truth_loads_are_steady_at_30_m_per_s_on_a_smooth_road(family, name):
 @pytest.mark.parametrize(("name", "corner"), [("midsize_sedan", "fl"), ("fs_car", "rr")])
 def test_effective_unsprung_mass_is_the_mass_of_the_wheel_hop(family, name, corner):
     """A free vibration of the corner on a vertical spring at the wheel centre (chassis welded, no
-    gravity, no coil-over) has the frequency sqrt(k / m_eff)."""
+    gravity, no coil-over) has the frequency sqrt(k / m_eff); the bushings' torsion (a road car's) is a
+    spring in parallel, their slides are far stiffer."""
     model = mujoco.MjModel.from_xml_path(str(mjcf_dir(name) / "vehicle.xml"))
     model.opt.gravity[:] = 0.0
     model.opt.timestep = 2e-4
@@ -116,7 +118,8 @@ def test_effective_unsprung_mass_is_the_mass_of_the_wheel_hop(family, name, corn
     up = np.flatnonzero((z[:-1] < 0.0) & (z[1:] >= 0.0))
     frequency = (len(up) - 1) / ((up[-1] - up[0]) * model.opt.timestep)
     m_eff = effective_unsprung_mass_kg(family[name], corner)
-    assert k / (2.0 * np.pi * frequency) ** 2 == pytest.approx(m_eff, rel=5e-3)
+    k_bushings = elasto.bushing_wheel_rate_N_per_m(family[name].axles["front" if corner[0] == "f" else "rear"], steered=corner[0] == "f")
+    assert (k + k_bushings) / (2.0 * np.pi * frequency) ** 2 == pytest.approx(m_eff, rel=5e-3)
     assert 0.85 * family[name].axles["front" if corner[0] == "f" else "rear"].unsprung_mass_kg < m_eff
 
 

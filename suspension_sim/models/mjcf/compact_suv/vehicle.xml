@@ -34,19 +34,19 @@
         <tendon width="0.012" rgba="0.9 0.6 0.1 1" />
       </default>
       <default class="front_bushing_radial">
-        <joint type="slide" stiffness="2.4e+06" damping="6000" armature="2.7019" />
+        <joint type="slide" stiffness="2.4e+06" damping="6000" armature="16.8869" />
       </default>
       <default class="front_bushing_axial">
-        <joint type="slide" stiffness="500000" damping="1200" armature="0.562895" />
+        <joint type="slide" stiffness="500000" damping="1200" armature="3.5181" />
       </default>
       <default class="front_top_mount">
         <joint type="slide" stiffness="1.5e+06" damping="1500" armature="11.92" />
       </default>
       <default class="rear_bushing_radial">
-        <joint type="slide" stiffness="2.4e+06" damping="6000" armature="2.7019" />
+        <joint type="slide" stiffness="2.4e+06" damping="6000" armature="16.8869" />
       </default>
       <default class="rear_bushing_axial">
-        <joint type="slide" stiffness="500000" damping="1200" armature="0.562895" />
+        <joint type="slide" stiffness="500000" damping="1200" armature="3.5181" />
       </default>
       <default class="rear_top_mount">
         <joint type="slide" stiffness="1.5e+06" damping="1500" armature="9.52" />

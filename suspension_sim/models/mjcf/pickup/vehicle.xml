@@ -34,19 +34,19 @@
         <tendon width="0.012" rgba="0.9 0.6 0.1 1" />
       </default>
       <default class="front_bushing_radial">
-        <joint type="slide" stiffness="3.6e+06" damping="9000" armature="4.05285" />
+        <joint type="slide" stiffness="3.6e+06" damping="9000" armature="25.3303" />
       </default>
       <default class="front_bushing_axial">
-        <joint type="slide" stiffness="800000" damping="2000" armature="0.900633" />
+        <joint type="slide" stiffness="800000" damping="2000" armature="5.62895" />
       </default>
       <default class="front_top_mount">
         <joint type="slide" stiffness="2e+06" damping="2000" armature="15.52" />
       </default>
       <default class="rear_bushing_radial">
-        <joint type="slide" stiffness="3.6e+06" damping="9000" armature="4.05285" />
+        <joint type="slide" stiffness="3.6e+06" damping="9000" armature="25.3303" />
       </default>
       <default class="rear_bushing_axial">
-        <joint type="slide" stiffness="800000" damping="2000" armature="0.900633" />
+        <joint type="slide" stiffness="800000" damping="2000" armature="5.62895" />
       </default>
       <default class="rear_top_mount">
         <joint type="slide" stiffness="2e+06" damping="2000" armature="13.24" />

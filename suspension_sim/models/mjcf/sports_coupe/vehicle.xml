@@ -34,19 +34,19 @@
         <tendon width="0.012" rgba="0.9 0.6 0.1 1" />
       </default>
       <default class="front_bushing_radial">
-        <joint type="slide" stiffness="5e+06" damping="12000" armature="5.62895" />
+        <joint type="slide" stiffness="5e+06" damping="12000" armature="35.181" />
       </default>
       <default class="front_bushing_axial">
-        <joint type="slide" stiffness="1.4e+06" damping="3500" armature="1.57611" />
+        <joint type="slide" stiffness="1.4e+06" damping="3500" armature="9.85067" />
       </default>
       <default class="front_top_mount">
         <joint type="slide" stiffness="2e+06" damping="2000" armature="11" />
       </default>
       <default class="rear_bushing_radial">
-        <joint type="slide" stiffness="5e+06" damping="12000" armature="5.62895" />
+        <joint type="slide" stiffness="5e+06" damping="12000" armature="35.181" />
       </default>
       <default class="rear_bushing_axial">
-        <joint type="slide" stiffness="1.4e+06" damping="3500" armature="1.57611" />
+        <joint type="slide" stiffness="1.4e+06" damping="3500" armature="9.85067" />
       </default>
       <default class="rear_top_mount">
         <joint type="slide" stiffness="2e+06" damping="2000" armature="14.32" />
