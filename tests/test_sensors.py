@@ -22,6 +22,7 @@ from scenarios.driver import VehicleState
 from scenarios.registry import Scenario, ScenarioRun
 from scenarios.runner import simulate
 from suspension_sim.control import SpeedController
+from suspension_sim.elasto import top_mount_force_N
 from suspension_sim.mjcf import CORNERS
 from suspension_sim.rawrun import RawRun
 from suspension_sim.road import RoadSpec
@@ -164,7 +165,13 @@ def test_sign_conventions_and_strut_force_source(road_run, fs_run):
             travel, vel = s.columns[f"{c}_susp_travel_clean_m"], s.columns[f"{c}_susp_vel_clean_m_per_s"]
             assert np.corrcoef(np.gradient(travel, 1.0 / s.rate_hz), vel)[0, 1] > 0.9
         pushrod = vehicle.front.suspension == "pushrod_rocker"
-        src = raw.sensor("fl_pushrod_force")[:, 2] if pushrod else raw.sensor("fl_coilover_force")[:, 0]
+        if pushrod:
+            src = raw.sensor("fl_pushrod_force")[:, 2]
+        elif vehicle.front.compliance is not None:  # the load cell in the top mount
+            src = top_mount_force_N(vehicle.front, raw.sensor("fl_top_mount_pos")[:, 0], raw.sensor("fl_top_mount_vel")[:, 0])
+            assert np.corrcoef(src, raw.sensor("fl_coilover_force")[:, 0])[0, 1] > 0.98
+        else:
+            src = raw.sensor("fl_coilover_force")[:, 0]
         sos, _ = anti_alias(s.rate_hz, SensorConfig())
         expected = sosfiltfilt(sos, src)[:: decimation_factor(s.rate_hz)]
         assert np.allclose(s.columns["fl_strut_force_clean_N"], expected, rtol=1e-6, atol=1e-3)
