@@ -9,6 +9,11 @@ wheel-floor contacts. The :class:`~suspension_sim.simulator.Simulator` turns bot
 the nonlinear coil-over force (spring, bump stop, damper table) through the ``<c>_coilover``
 actuator and the tire forces as external forces, with contacts disabled.
 
+An axle with a ``compliance`` table (:mod:`suspension_sim.elasto`) gets rubber bushings: three slide joints
+with stiffness, damping and armature (default classes ``<axle>_bushing_radial`` / ``_axial``) before each
+arm's hinge, which takes the torsional rate; and a top-mount body on a slide (class ``<axle>_top_mount``)
+that carries the coil-over's upper site. Without one the model is the rigid linkage, byte for byte.
+
 All bodies have identity orientation at the design pose, so every joint axis is written in the
 vehicle frame. Right-corner hinge axes are ``-M a`` for the left axis ``a`` (M mirrors y), so the
 two sides of a symmetric manoeuvre have equal joint angles; wheel spin is about +Y on both sides.
