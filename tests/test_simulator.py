@@ -8,7 +8,7 @@ import pytest
 
 from suspension_sim import elasto
 from suspension_sim.control import SpeedController
-from suspension_sim.mjcf import mjcf_dir
+from suspension_sim.mjcf import CORNERS, mjcf_dir
 from suspension_sim.road import RoadSpec
 from suspension_sim.simulator import T_FX, T_FY, T_FZ, TIRE_COLUMNS, Controls, Simulator
 from suspension_sim.validate import effective_unsprung_mass_kg, rough_road_check, static_checks, wheel_rate_checks
@@ -135,14 +135,14 @@ def test_braked_car_stands_on_a_grade_and_tires_carry_the_slope_force(family):
     sim.step(2000)
     assert abs(sim.data.qpos[0] - x0) < 1e-3
     theta = np.arctan(grade)
-    along = np.array([np.cos(theta), 0.0, np.sin(theta)])
-    normal = np.array([-np.sin(theta), 0.0, np.cos(theta)])
     t = sim.tire_state
-    # In the contact frame Fx is along the slope (heading is +x), Fz along the road normal.
-    total = (t[:, T_FX].sum() * along + t[:, T_FY].sum() * np.array([0.0, 1.0, 0.0]) + t[:, T_FZ].sum() * normal)
+    # The tire forces as applied (world frame): with toe (static and compliance steer) each tire's Fx and Fy
+    # are not along the slope and across it, and the standing tires carry lateral preloads of opposite sign.
+    f = sim.data.xfrc_applied[[sim.model.body(f"{c}_wheel").id for c in CORNERS], :3]
     weight = sim.total_mass_kg * GRAVITY_M_PER_S2
-    np.testing.assert_allclose(total, [0.0, 0.0, weight], atol=2e-3 * weight)
-    assert t[:, T_FX].sum() == pytest.approx(weight * np.sin(theta), rel=0.01)  # pushing up the slope
+    np.testing.assert_allclose(f.sum(axis=0), [0.0, 0.0, weight], atol=2e-3 * weight)
+    assert t[:, T_FZ].sum() == pytest.approx(weight * np.cos(theta), rel=2e-3)  # the truth loads, along the road normal
+    assert t[:, T_FX].sum() == pytest.approx(weight * np.sin(theta), rel=0.05)  # pushing up the slope
 
 
 def test_positive_steering_turns_left_and_loads_the_right_wheels(family):
