@@ -6,8 +6,9 @@ import mujoco
 import numpy as np
 import pytest
 
+from suspension_sim import elasto
 from suspension_sim.control import SpeedController
-from suspension_sim.mjcf import mjcf_dir
+from suspension_sim.mjcf import CORNERS, mjcf_dir
 from suspension_sim.road import RoadSpec
 from suspension_sim.simulator import T_FX, T_FY, T_FZ, TIRE_COLUMNS, Controls, Simulator
 from suspension_sim.validate import effective_unsprung_mass_kg, rough_road_check, static_checks, wheel_rate_checks
@@ -91,7 +92,8 @@ def test_truth_loads_are_steady_at_30_m_per_s_on_a_smooth_road(family, name):
 @pytest.mark.parametrize(("name", "corner"), [("midsize_sedan", "fl"), ("fs_car", "rr")])
 def test_effective_unsprung_mass_is_the_mass_of_the_wheel_hop(family, name, corner):
     """A free vibration of the corner on a vertical spring at the wheel centre (chassis welded, no
-    gravity, no coil-over) has the frequency sqrt(k / m_eff)."""
+    gravity, no coil-over) has the frequency sqrt(k / m_eff); the bushings' torsion (a road car's) is a
+    spring in parallel, their slides are far stiffer."""
     model = mujoco.MjModel.from_xml_path(str(mjcf_dir(name) / "vehicle.xml"))
     model.opt.gravity[:] = 0.0
     model.opt.timestep = 2e-4
@@ -116,7 +118,8 @@ def test_effective_unsprung_mass_is_the_mass_of_the_wheel_hop(family, name, corn
     up = np.flatnonzero((z[:-1] < 0.0) & (z[1:] >= 0.0))
     frequency = (len(up) - 1) / ((up[-1] - up[0]) * model.opt.timestep)
     m_eff = effective_unsprung_mass_kg(family[name], corner)
-    assert k / (2.0 * np.pi * frequency) ** 2 == pytest.approx(m_eff, rel=5e-3)
+    k_bushings = elasto.bushing_wheel_rate_N_per_m(family[name].axles["front" if corner[0] == "f" else "rear"], steered=corner[0] == "f")
+    assert (k + k_bushings) / (2.0 * np.pi * frequency) ** 2 == pytest.approx(m_eff, rel=5e-3)
     assert 0.85 * family[name].axles["front" if corner[0] == "f" else "rear"].unsprung_mass_kg < m_eff
 
 
@@ -132,14 +135,14 @@ def test_braked_car_stands_on_a_grade_and_tires_carry_the_slope_force(family):
     sim.step(2000)
     assert abs(sim.data.qpos[0] - x0) < 1e-3
     theta = np.arctan(grade)
-    along = np.array([np.cos(theta), 0.0, np.sin(theta)])
-    normal = np.array([-np.sin(theta), 0.0, np.cos(theta)])
     t = sim.tire_state
-    # In the contact frame Fx is along the slope (heading is +x), Fz along the road normal.
-    total = (t[:, T_FX].sum() * along + t[:, T_FY].sum() * np.array([0.0, 1.0, 0.0]) + t[:, T_FZ].sum() * normal)
+    # The tire forces as applied (world frame): with toe (static and compliance steer) each tire's Fx and Fy
+    # are not along the slope and across it, and the standing tires carry lateral preloads of opposite sign.
+    f = sim.data.xfrc_applied[[sim.model.body(f"{c}_wheel").id for c in CORNERS], :3]
     weight = sim.total_mass_kg * GRAVITY_M_PER_S2
-    np.testing.assert_allclose(total, [0.0, 0.0, weight], atol=2e-3 * weight)
-    assert t[:, T_FX].sum() == pytest.approx(weight * np.sin(theta), rel=0.01)  # pushing up the slope
+    np.testing.assert_allclose(f.sum(axis=0), [0.0, 0.0, weight], atol=2e-3 * weight)
+    assert t[:, T_FZ].sum() == pytest.approx(weight * np.cos(theta), rel=2e-3)  # the truth loads, along the road normal
+    assert t[:, T_FX].sum() == pytest.approx(weight * np.sin(theta), rel=0.05)  # pushing up the slope
 
 
 def test_positive_steering_turns_left_and_loads_the_right_wheels(family):
