@@ -29,9 +29,10 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from scenarios.courses import RoadPath
+from suspension_sim.chassis_control import understeer_gradient_rad_per_m_per_s2
 from suspension_sim.control import SpeedController
 from suspension_sim.simulator import T_DEFL, T_FZ, T_KAPPA, T_OMEGA, T_VX, Controls
-from suspension_sim.tire import magic_formula, mf_mu_y, params_array
+from suspension_sim.tire import mf_mu_y, params_array
 from suspension_sim.vehicle import GRAVITY_M_PER_S2, Vehicle
 
 DRIVER_DT_S = 0.01  # the driver runs every 10 physics steps
@@ -89,25 +90,6 @@ class DriverParams:
 
 
 # --- vehicle characteristics the driver knows -------------------------------------------------
-
-
-def axle_cornering_stiffness_N_per_rad(vehicle: Vehicle) -> tuple[float, float]:
-    """Front and rear axle cornering stiffness (two tires each) at the static loads."""
-    out = []
-    for axle, load in zip((vehicle.front, vehicle.rear), vehicle.static_axle_loads_N()):
-        p = params_array(axle.tire)
-        h = 1e-4
-        fy = magic_formula(p, 0.5 * load, 0.0, np.array([-h, h]))[1]
-        out.append(float(abs(fy[1] - fy[0]) / (2.0 * h)) * 2.0)
-    return out[0], out[1]
-
-
-def understeer_gradient_rad_per_m_per_s2(vehicle: Vehicle) -> float:
-    """Linear understeer gradient ``K_us = m_f / C_f - m_r / C_r`` (axle masses over cornering
-    stiffness, tires only: no load transfer or compliance)."""
-    c_f, c_r = axle_cornering_stiffness_N_per_rad(vehicle)
-    w_f, w_r = vehicle.static_axle_loads_N()
-    return (w_f / c_f - w_r / c_r) / GRAVITY_M_PER_S2
 
 
 def lateral_limit_m_per_s2(vehicle: Vehicle) -> float:

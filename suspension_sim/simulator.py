@@ -32,6 +32,7 @@ import mujoco
 import numpy as np
 from numba import njit
 
+from suspension_sim.chassis_control import P_MAX_TORQUE, P_PERIOD_STEPS, S_CAP, S_COUNT, S_ESC, S_NCOLS, abs_update, control_params, esc_update, reset_state
 from suspension_sim.fileio import FileSafetyError
 from suspension_sim.kinematics import CornerKinematics
 from suspension_sim.mjcf import CORNERS, build_vehicle_xml, corner_infos, model_dir
@@ -42,9 +43,9 @@ from suspension_sim.vehicle import Vehicle
 # Columns of the per-tire truth array (Simulator.tire_state), SI units.
 TIRE_COLUMNS = ("fz_N", "fx_N", "fy_N", "mz_Nm", "kappa", "alpha_rad", "contact_x_m", "contact_y_m",
                 "contact_z_m", "deflection_m", "vx_m_per_s", "vy_m_per_s", "omega_rad_per_s", "coilover_force_N",
-                "road_z_m", "mu")
+                "road_z_m", "mu", "brake_torque_Nm", "drive_torque_Nm", "abs_active", "esc_brake_torque_Nm")
 (T_FZ, T_FX, T_FY, T_MZ, T_KAPPA, T_ALPHA, T_CX, T_CY, T_CZ, T_DEFL, T_VX, T_VY, T_OMEGA, T_COIL,
- T_ROADZ, T_MU) = range(len(TIRE_COLUMNS))
+ T_ROADZ, T_MU, T_BRAKE, T_DRIVE, T_ABS, T_ESC) = range(len(TIRE_COLUMNS))
 
 # Columns of the per-corner constant parameter table passed to the kernel.
 (C_KZ, C_CZ, C_R0, C_SIGX, C_SIGY, C_VLOW, C_CLOWX, C_CLOWY, C_FR, C_K, C_L0, C_LBS, C_KBS, C_ARB,
@@ -52,7 +53,7 @@ TIRE_COLUMNS = ("fz_N", "fx_N", "fy_N", "mz_Nm", "kappa", "alpha_rad", "contact_
 # Columns of the vehicle-level parameter row.
 (V_HALF_RHO_CDA, V_HALF_RHO_CLA, V_CP_X, V_CP_Z, V_DT, V_NCOLS) = range(6)
 # Rows of the integer index table (one column per corner).
-(X_WHEEL_BODY, X_WHEEL_DOF, X_LOWER_QADR, X_LOWER_DOF, X_TENDON, X_COIL_ACT, X_DRIVE_ACT, X_NROWS) = range(8)
+(X_WHEEL_BODY, X_WHEEL_DOF, X_LOWER_QADR, X_LOWER_DOF, X_TENDON, X_COIL_ACT, X_DRIVE_ACT, X_UPRIGHT_BODY, X_NROWS) = range(9)
 
 
 class DivergedRunError(RuntimeError):
@@ -92,12 +93,26 @@ def _vel_at(cvel: np.ndarray, ref: np.ndarray, body: int, p: np.ndarray, out: np
 @njit(cache=True)
 def _step_kernel(xpos, xmat, cvel, subtree_com, qpos, ten_length, ten_velocity, xfrc, qfrc, ctrl, frictionloss,
                  idx, cpar, vpar, tires, spin_local, dampers, slip_state, out, controls, chassis, mu,
-                 grid, x0, y0, inv_dx, elev_z, elev_x0, elev_inv_dx, events):
+                 grid, x0, y0, inv_dx, elev_z, elev_x0, elev_inv_dx, events, ccpar, ccstate):
     """All applied forces of one step (module docstring); writes xfrc, qfrc, ctrl, frictionloss, out."""
     dt = vpar[V_DT]
     ref = subtree_com[chassis]
     v = np.empty(3)
     p = np.empty(3)
+    m = xmat[chassis]
+    tick = ccstate[S_COUNT] <= 0.0
+    if tick:  # the ABS / ESC controller rate
+        ccstate[S_COUNT] = ccpar[P_PERIOD_STEPS]
+        _vel_at(cvel, ref, chassis, xpos[chassis], v)
+        yaw_rate = cvel[chassis, 0] * m[2] + cvel[chassis, 1] * m[5] + cvel[chassis, 2] * m[8]
+        esc_update(ccpar, ccstate, yaw_rate, v[0] * m[0] + v[1] * m[3] + v[2] * m[6], v[0] * m[1] + v[1] * m[4] + v[2] * m[7],
+                   controls[0])
+    ccstate[S_COUNT] -= 1.0
+    esc_on = False
+    for i in range(4):
+        if ccstate[S_ESC + i] > 0.0:
+            esc_on = True
+    react0 = react1 = react2 = 0.0
     for i in range(4):
         b = idx[X_WHEEL_BODY, i]
         c0, c1, c2 = xpos[b, 0], xpos[b, 1], xpos[b, 2]
@@ -181,17 +196,31 @@ def _step_kernel(xpos, xmat, cvel, subtree_com, qpos, ten_length, ten_velocity, 
             force += cpar[i, C_KBS] * (cpar[i, C_LBS] - length)
         force += _damper(dampers, i, -ten_velocity[t])
         ctrl[idx[X_COIL_ACT, i]] = force
-        # Brakes and drive.
-        frictionloss[idx[X_WHEEL_DOF, i]] = controls[2] * cpar[i, C_BRAKE_SHARE]
-        if idx[X_DRIVE_ACT, i] >= 0:  # rev limiter: no drive torque above the maximum wheel speed
+        # Brakes (driver demand and ESC, limited by the ABS ceiling) and drive through the half-shaft.
+        demand = controls[2] * cpar[i, C_BRAKE_SHARE] + ccstate[S_ESC + i]
+        brake = min(demand, ccstate[S_CAP + i])
+        if tick and fz > 0.0:
+            abs_update(ccpar, ccstate, i, -vsx / max(avx, 1e-3), vx, brake, ccpar[P_MAX_TORQUE] * cpar[i, C_BRAKE_SHARE])
+        frictionloss[idx[X_WHEEL_DOF, i]] = brake
+        drive = 0.0
+        if idx[X_DRIVE_ACT, i] >= 0 and not esc_on and abs(omega) < cpar[i, C_WMAX]:  # rev limiter; ESC cuts the drive
             drive = controls[1] * cpar[i, C_DRIVE_SHARE]
-            ctrl[idx[X_DRIVE_ACT, i]] = drive if abs(omega) < cpar[i, C_WMAX] else 0.0
+        if idx[X_DRIVE_ACT, i] >= 0:
+            ctrl[idx[X_DRIVE_ACT, i]] = drive
+        # Half-shaft: the motor's reaction -drive (spin axis) on the upright is moved to the chassis.
+        ub = idx[X_UPRIGHT_BODY, i]
+        xfrc[ub, 3], xfrc[ub, 4], xfrc[ub, 5] = drive * ax0, drive * ax1, drive * ax2
+        react0 -= drive * ax0
+        react1 -= drive * ax1
+        react2 -= drive * ax2
         row = out[i]
         row[T_FZ], row[T_FX], row[T_FY], row[T_MZ] = fz, fx, fy, mz
         row[T_KAPPA], row[T_ALPHA] = kappa, alpha
         row[T_CX], row[T_CY], row[T_CZ] = p[0], p[1], p[2]
         row[T_DEFL], row[T_VX], row[T_VY], row[T_OMEGA] = deflection, vx, vy, omega
         row[T_COIL], row[T_ROADZ], row[T_MU] = force, zr, mu
+        row[T_BRAKE], row[T_DRIVE], row[T_ESC] = brake, drive, ccstate[S_ESC + i]
+        row[T_ABS] = 1.0 if brake < demand else 0.0
     # Anti-roll bars, front (corners 0, 1) and rear (2, 3).
     for a in range(2):
         il, ir = 2 * a, 2 * a + 1
@@ -200,7 +229,6 @@ def _step_kernel(xpos, xmat, cvel, subtree_com, qpos, ten_length, ten_velocity, 
         qfrc[idx[X_LOWER_DOF, il]] = -k * twist
         qfrc[idx[X_LOWER_DOF, ir]] = k * twist
     # Aerodynamics at the centre of pressure (chassis axes: xmat rows are world components).
-    m = xmat[chassis]
     hx0, hx1, hx2 = m[0], m[3], m[6]
     hz0, hz1, hz2 = m[2], m[5], m[8]
     pc = xpos[chassis]
@@ -218,9 +246,9 @@ def _step_kernel(xpos, xmat, cvel, subtree_com, qpos, ten_length, ten_velocity, 
     com = xpos[chassis]
     q0, q1, q2 = cx - com[0], cy - com[1], cz - com[2]
     xfrc[chassis, 0], xfrc[chassis, 1], xfrc[chassis, 2] = f0, f1, f2
-    xfrc[chassis, 3] = q1 * f2 - q2 * f1
-    xfrc[chassis, 4] = q2 * f0 - q0 * f2
-    xfrc[chassis, 5] = q0 * f1 - q1 * f0
+    xfrc[chassis, 3] = q1 * f2 - q2 * f1 + react0
+    xfrc[chassis, 4] = q2 * f0 - q0 * f2 + react1
+    xfrc[chassis, 5] = q0 * f1 - q1 * f0 + react2
 
 
 @njit(cache=True)
@@ -307,6 +335,7 @@ class Simulator:
             idx[X_LOWER_DOF, i] = lower.dofadr[0]
             idx[X_TENDON, i] = m.tendon(f"{n}_coilover").id
             idx[X_COIL_ACT, i] = m.actuator(f"{n}_coilover").id
+            idx[X_UPRIGHT_BODY, i] = m.body_parentid[idx[X_WHEEL_BODY, i]]
             if n in driven:
                 idx[X_DRIVE_ACT, i] = m.actuator(f"{n}_drive").id
                 cpar[i, C_DRIVE_SHARE] = 1.0 / len(driven)
@@ -352,6 +381,8 @@ class Simulator:
         vpar[V_CP_Z] = aero.cp_height_m - v.chassis.cg_height_m
         vpar[V_DT] = self.dt
         self._idx, self._cpar, self._vpar = idx, cpar, vpar
+        self._ccpar = control_params(v, self.dt)
+        self.control_state = np.zeros(S_NCOLS)
         self._tires = np.stack(tires)
         self._spin = spin
 
@@ -364,7 +395,7 @@ class Simulator:
         return (d.xpos, d.xmat, d.cvel, d.subtree_com, d.qpos, d.ten_length, d.ten_velocity, d.xfrc_applied,
                 d.qfrc_applied, d.ctrl, self.model.dof_frictionloss, self._idx, self._cpar, self._vpar, self._tires,
                 self._spin, self._dampers, self.slip_state, self.tire_state, self.controls, self.chassis_id,
-                float(self.road.mu), *self.road.kernel_args())
+                float(self.road.mu), *self.road.kernel_args(), self._ccpar, self.control_state)
 
     # --- state ------------------------------------------------------------------------------
 
@@ -384,6 +415,7 @@ class Simulator:
             d.qvel[self._idx[X_WHEEL_DOF, i]] = speed_m_per_s / loaded_radius
         self.slip_state[:] = 0.0
         self.tire_state[:] = 0.0
+        reset_state(self.control_state, self._ccpar)
         self.controls[:] = 0.0
         d.ctrl[:] = 0.0
         m.eq_data[self.steer_eq, 0] = 0.0

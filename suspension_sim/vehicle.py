@@ -190,6 +190,36 @@ class Aero:
 
 
 @dataclass(frozen=True)
+class ChassisControl:
+    """ABS and ESC of a production car (``[chassis_control]``; absent: neither, as on the FS car).
+
+    ABS: per-wheel three-phase brake-torque modulation on the slip ratio at ``period_s``: dump at
+    ``abs_dump_time_s`` (full to zero) below ``abs_release_slip``, re-apply at ``abs_rise_time_s``
+    above ``abs_reapply_slip``, hold in between; off below ``abs_min_speed_m_per_s``.
+    ESC: yaw-rate reference of the linear single-track model, body-slip threshold, one braked
+    wheel, drive torque cut while it acts (:mod:`suspension_sim.chassis_control`).
+    """
+
+    abs: bool = False
+    esc: bool = False
+    period_s: float = 0.005
+    abs_release_slip: float = -0.2
+    abs_reapply_slip: float = -0.1
+    abs_dump_time_s: float = 0.04
+    abs_rise_time_s: float = 0.2
+    abs_min_speed_m_per_s: float = 2.0
+    esc_min_speed_m_per_s: float = 5.0
+    esc_friction_coefficient: float = 0.9  # the friction the yaw-rate reference assumes: |r_ref| <= mu g / v
+    esc_yaw_deadband_rad_per_s: float = 0.05
+    esc_yaw_gain_per_s: float = 10.0  # yaw moment I_z k_p (r - r_ref)
+    esc_yaw_derivative_s: float = 0.05  # ... plus I_z k_d d(r - r_ref)/dt
+    esc_slip_threshold_rad: float = 0.07
+    esc_slip_gain_per_s2: float = 40.0  # ... plus I_z k_beta (|beta| - threshold)
+    esc_max_brake_share: float = 0.3  # ESC torque on one wheel, as a share of brakes.max_torque_Nm
+    esc_rise_time_s: float = 0.15  # ESC torque from zero to its maximum
+
+
+@dataclass(frozen=True)
 class Vehicle:
     name: str
     vehicle_class: str
@@ -202,6 +232,7 @@ class Vehicle:
     brakes: Brakes
     aero: Aero
     source: str = field(default="", compare=False)
+    chassis_control: ChassisControl = ChassisControl()
 
     @property
     def axles(self) -> dict[str, Axle]:
@@ -227,7 +258,7 @@ class Vehicle:
 # Loading and validation
 # ---------------------------------------------------------------------------------------------
 
-_TABLE_TYPES = {Chassis, Hardpoints, Damper, Steering, Drivetrain, Brakes, Aero}
+_TABLE_TYPES = {Chassis, Hardpoints, Damper, Steering, Drivetrain, Brakes, Aero, ChassisControl}
 
 
 # --- names and paths: load_vehicle, resolve_vehicle_path, vehicle_names, the in-process registrations ---
@@ -413,6 +444,10 @@ def _coerce(value: Any, hint: Any, source: str, key: str) -> Any:
     if args and type(None) in args:  # Optional[X]
         inner = next(a for a in args if a is not type(None))
         return _coerce(value, inner, source, key)
+    if hint is bool:
+        if not isinstance(value, bool):
+            raise VehicleFileError(f"{source}: {key}: expected true or false, got {value!r}")
+        return value
     if hint is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise VehicleFileError(f"{source}: {key}: expected a number, got {value!r}")
@@ -460,6 +495,14 @@ def validate_vehicle(v: Vehicle) -> None:
     fail.non_negative("aero.drag_coefficient", v.aero.drag_coefficient)
     fail.positive("aero.frontal_area_m2", v.aero.frontal_area_m2)
     fail.positive("aero.air_density_kg_per_m3", v.aero.air_density_kg_per_m3)
+    cc = v.chassis_control
+    for name in ("period_s", "abs_dump_time_s", "abs_rise_time_s", "esc_friction_coefficient", "esc_max_brake_share", "esc_rise_time_s"):
+        fail.positive(f"chassis_control.{name}", getattr(cc, name))
+    for name in ("abs_min_speed_m_per_s", "esc_min_speed_m_per_s", "esc_yaw_deadband_rad_per_s", "esc_yaw_gain_per_s",
+                 "esc_yaw_derivative_s", "esc_slip_threshold_rad", "esc_slip_gain_per_s2"):
+        fail.non_negative(f"chassis_control.{name}", getattr(cc, name))
+    if not -1.0 < cc.abs_release_slip < cc.abs_reapply_slip < 0.0:
+        fail("chassis_control.abs_release_slip", f"needs -1 < abs_release_slip < abs_reapply_slip < 0, got {cc.abs_release_slip}, {cc.abs_reapply_slip}")
 
 
 def _validate_axle(fail: "_Failer", name: str, a: Axle) -> None:
