@@ -144,18 +144,19 @@ class GenerateResult:
 
 def run_task(task: RunTask) -> dict[str, Any]:
     """Simulate one run, write its Parquet file and return its manifest entry (runs in a worker)."""
-    from scenarios.runner import simulate, spin_metrics
+    from scenarios.runner import run_flags, simulate
 
     vehicle = task.loaded or load_vehicle(task.vehicle)
     raw = simulate(vehicle, task.scenario, task.seed, duration_s=task.duration_s)  # DivergedRunError: nothing written
     sampled = sample(raw, vehicle, task.sensors)
-    spin = spin_metrics(raw)
-    meta = {**run_metadata(raw, vehicle, sampled, task.sensors), **spin, "vehicle_sha256": task.vehicle_sha256}
+    flags = run_flags(raw)
+    meta = {**run_metadata(raw, vehicle, sampled, task.sensors), **flags, "vehicle_sha256": task.vehicle_sha256}
     keys = {"run_id": task.run_id, "vehicle": task.vehicle, "scenario": task.scenario, "group": task.group, "seed": task.seed}
     path = write_run(task.path, build_table({**keys, **sampled.columns}, meta))
     return {"run_id": task.run_id, "path": path.relative_to(task.root).as_posix(), "group": task.group,
             "scenario": task.scenario, "vehicle": task.vehicle, "seed": task.seed, "rows": sampled.rows,
-            "simulated_s": len(raw.time_s) / RAW_RATE_HZ, "rolled_over": bool(raw.rolled_over), "spun": spin["spun"],
+            "simulated_s": len(raw.time_s) / RAW_RATE_HZ, "rolled_over": flags["rolled_over"], "spun": flags["spun"],
+            "abs_active_s": flags["abs_active_s"], "esc_active_s": flags["esc_active_s"],
             "sha256": sha256_file(path), "config_sha256": task.config_sha256, "vehicle_sha256": task.vehicle_sha256}
 
 

@@ -14,7 +14,7 @@
 * Open-loop steering programs (a steering robot, no delay): NHTSA fishhook and FMVSS 126 sine
   with dwell, as tables of (time, steering-wheel angle).
 * Throttle modulation on wheel spin (:class:`TractionLimiter`) in every closed-loop driver.
-* Emergency braking with a slip limiter (:class:`SlipLimiter`): the brake torque is regulated on
+* Emergency braking: the full pedal on a car with ABS; without, a slip limiter (:class:`SlipLimiter`): the brake torque is regulated on
   the worst wheel's slip ratio towards -0.1 and released by a factor when a wheel's slip falls
   below -0.15 (or its circumferential speed collapses). The car has one brake line (fixed front
   bias), so the limiter acts on the total torque.
@@ -39,6 +39,7 @@ DRIVER_DT_S = 0.01  # the driver runs every 10 physics steps
 STOP_DECEL_M_PER_S2 = 2.0  # approach to a stop line
 PULL_AWAY_M_PER_S2 = 1.5  # target-speed ramp after a stop
 HOLD_BRAKE_SHARE = 0.3  # of the maximum brake torque, to hold the car at rest
+PANIC_BRAKE_RISE_S = 0.2  # pedal and pressure build-up of a panic stop, zero to full brake torque (chosen, not sourced)
 
 
 @dataclass(frozen=True)
@@ -384,8 +385,9 @@ class TractionLimiter:
 
 
 class BrakingDriver(PathDriver):
-    """Lane keeping at the entry speed, then at ``brake_at_s`` full braking through the slip
-    limiter until the car stands, then holding it."""
+    """Lane keeping at the entry speed, then at ``brake_at_s`` full braking until the car stands, then
+    holding it: a panic stop, the full pedal reached in ``PANIC_BRAKE_RISE_S``, where the car has ABS
+    (it modulates each wheel), else through the slip limiter."""
 
     def __init__(self, vehicle: Vehicle, path: RoadPath, profile: np.ndarray, params: DriverParams,
                  brake_at_s: float) -> None:
@@ -397,8 +399,11 @@ class BrakingDriver(PathDriver):
         if state.t_s < self.brake_at_s:
             return super().controls(state)
         sw = self.steering(state)
+        full = self.vehicle.brakes.max_torque_Nm
         if state.speed_m_per_s < 0.3:
-            return Controls(sw, 0.0, self.vehicle.brakes.max_torque_Nm)
+            return Controls(sw, 0.0, full)
+        if self.vehicle.chassis_control.abs:
+            return Controls(sw, 0.0, full * min(1.0, (state.t_s - self.brake_at_s) / PANIC_BRAKE_RISE_S))
         return Controls(sw, 0.0, self.limiter(state.tires))
 
 

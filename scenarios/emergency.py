@@ -6,7 +6,8 @@ open-loop steering tests.
 * ``distracted_driving``: lane keeping, the driver looks away and the car drifts right onto a
   rough shoulder over an edge drop; late, the driver jerks the wheel left (overcorrects) and then
   recovers in closed loop: a large roll reversal that unloads wheels without rolling the car.
-* ``emergency_braking``: straight-line full braking from 100 km/h with a slip limiter.
+* ``emergency_braking``: straight-line full braking from 100 km/h (the car's ABS, or a slip limiter
+  without it).
 * ``fishhook`` (NHTSA) and ``sine_with_dwell`` (FMVSS 126): steering-robot programs with the
   amplitude 6.5 times the steering-wheel angle that gives 0.3 g in a slowly increasing steer at
   80 km/h (13.5 deg/s ramp; linear fit over 0.1-0.375 g, as NHTSA does).
@@ -108,12 +109,13 @@ def _emergency_braking(sc: Scenario, vehicle: Vehicle, rng: np.random.Generator)
     road = road_for(path.bounds_m(), sc.road_class, seed, sc.mu, dx_m=0.1)
     return ScenarioRun(road, x, y, yaw, speed, driver, sc.duration_s,
                        {"entry_speed_m_per_s": speed, "brake_at_s": brake_at, "road_seed": seed, "driver": params.to_dict(),
-                        "target_slip": driver.limiter.target_slip, "release_slip": driver.limiter.release_slip})
+                        "abs": vehicle.chassis_control.abs, "target_slip": driver.limiter.target_slip,
+                        "release_slip": driver.limiter.release_slip})
 
 
 register(Scenario(
     name="emergency_braking", group="emergency",
-    description="Straight-line full braking from 100 km/h to a stop with a wheel-slip limiter.",
+    description="Straight-line full braking from 100 km/h to a stop (ABS, or a wheel-slip limiter without it).",
     vehicles="road", duration_s=8.0, speed_band_m_per_s=(98.0 * KMH, 102.0 * KMH), road_class="A", mu=1.0,
     build=_emergency_braking, params={"brake_at_s": (1.5, 2.5)}))
 

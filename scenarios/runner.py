@@ -15,8 +15,11 @@ auto-reset is off, so a NaN acceleration is not hidden), the state or the tire t
 or the static loads do not carry the vehicle's weight within ``STATIC_LOAD_TOLERANCE``, the run
 raises :class:`~suspension_sim.simulator.DivergedRunError` with one line naming the run id.
 
-A run ``spun`` (:func:`spin_metrics`) if its body slip angle exceeded ``SPIN_SLIP_RAD`` (30 deg) while
-the car moved faster than ``SPIN_MIN_SPEED_M_PER_S``: it slid sideways or backwards, out of control.
+The flags of a run (:func:`run_flags`, written into its metadata and the manifest): ``spun`` if its
+body slip angle exceeded ``SPIN_SLIP_RAD`` (30 deg) while the car moved faster than
+``SPIN_MIN_SPEED_M_PER_S`` (it slid sideways or backwards, out of control); ``rolled_over`` if the
+chassis z axis tilted beyond ``ROLLOVER_TILT_RAD`` (60 deg) from the vertical, by roll or pitch (a
+body z pointing down is beyond it); and the time ABS and ESC were active.
 """
 
 from __future__ import annotations
@@ -34,7 +37,7 @@ from scenarios.registry import Scenario, get
 from suspension_sim.mjcf import build_vehicle_xml
 from suspension_sim.rawrun import RawRun, sensor_slices
 from suspension_sim.road import Road, RoadSpec
-from suspension_sim.simulator import T_FZ, TIRE_COLUMNS, DivergedRunError, Simulator, raised_warnings
+from suspension_sim.simulator import T_ABS, T_ESC, T_FZ, TIRE_COLUMNS, DivergedRunError, Simulator, raised_warnings
 from suspension_sim.vehicle import Vehicle
 
 ROLLOVER_TILT_RAD = math.radians(60.0)
@@ -158,13 +161,22 @@ def body_slip_rad(raw: RawRun) -> np.ndarray:
     return np.arctan2(-s * vx + c * vy, c * vx + s * vy)
 
 
-def spin_metrics(raw: RawRun) -> dict[str, Any]:
-    """``spun`` and what decides it, ``max_body_slip_rad``: the largest |body slip| while the car
-    moved faster than ``SPIN_MIN_SPEED_M_PER_S``; spun if it exceeded ``SPIN_SLIP_RAD``.
+def run_flags(raw: RawRun) -> dict[str, Any]:
+    """A run's flags and what decides them (module docstring): ``spun`` and ``max_body_slip_rad``, the
+    largest |body slip| while the car moved faster than ``SPIN_MIN_SPEED_M_PER_S``; ``rolled_over`` and
+    ``max_tilt_rad``, the largest angle of the chassis z axis from the vertical; ``abs_active_s`` and
+    ``esc_active_s``, the time any wheel's brake torque was limited by ABS or applied by ESC.
 
     Body slip, not heading against the path: open-loop manoeuvres (fishhook, sine with dwell) turn
     a car that grips by 90 deg and more away from their straight reference path, without sliding."""
     moving = np.hypot(raw.chassis_vel[:, 0], raw.chassis_vel[:, 1]) > SPIN_MIN_SPEED_M_PER_S
     beta = np.abs(body_slip_rad(raw))[moving]
     max_beta = float(beta.max()) if beta.size else 0.0
-    return {"spun": bool(max_beta > SPIN_SLIP_RAD), "max_body_slip_rad": max_beta}
+    q = raw.chassis_quat.astype(float)
+    cos_tilt = 1.0 - 2.0 * (q[:, 1] ** 2 + q[:, 2] ** 2)  # world z component of the body z axis
+    max_tilt = float(np.arccos(np.clip(cos_tilt, -1.0, 1.0)).max()) if len(q) else 0.0
+    dt = float(raw.time_s[1] - raw.time_s[0]) if len(raw.time_s) > 1 else 0.0
+    return {"spun": bool(max_beta > SPIN_SLIP_RAD), "max_body_slip_rad": max_beta,
+            "rolled_over": bool(raw.rolled_over or max_tilt > ROLLOVER_TILT_RAD), "max_tilt_rad": max_tilt,
+            "abs_active_s": float((raw.tires[:, :, T_ABS] > 0.0).any(axis=1).sum() * dt),
+            "esc_active_s": float((raw.tires[:, :, T_ESC] > 0.0).any(axis=1).sum() * dt)}

@@ -85,8 +85,8 @@ def reset_state(state: np.ndarray, params: np.ndarray) -> None:
 def esc_update(params: np.ndarray, state: np.ndarray, yaw_rate: float, u: float, v_lat: float, steering_wheel_rad: float) -> None:
     """One ESC tick (module docstring): moves ``state[S_ESC:S_ESC + 4]`` toward the wheel torques of the
     corrective yaw moment; ``u``, ``v_lat`` the chassis velocity along its x and y axes."""
-    target = np.zeros(4)
-    if params[P_ESC] > 0.0 and u > params[P_ESC_VMIN]:
+    j, target = -1, 0.0
+    if u > params[P_ESC_VMIN]:
         delta = steering_wheel_rad / params[P_STEER_RATIO]
         r_ref = u * delta / (params[P_WHEELBASE] + params[P_KUS] * u * u)
         limit = params[P_MU_G] / u
@@ -107,13 +107,13 @@ def esc_update(params: np.ndarray, state: np.ndarray, yaw_rate: float, u: float,
             right = moment < 0.0  # braking a right wheel yaws the car to the right
             j = (1 if right else 0) + (0 if oversteer else 2)
             half, radius = (params[P_HALF_TRACK_F], params[P_RADIUS_F]) if oversteer else (params[P_HALF_TRACK_R], params[P_RADIUS_R])
-            target[j] = min(abs(moment) * radius / half, params[P_ESC_MAX])
+            target = min(abs(moment) * radius / half, params[P_ESC_MAX])
     else:
         state[S_EPREV] = 0.0
     step = params[P_ESC_RATE] * params[P_PERIOD_S]
     for i in range(4):
         t = state[S_ESC + i]
-        state[S_ESC + i] = t + min(max(target[i] - t, -step), step)
+        state[S_ESC + i] = t + min(max((target if i == j else 0.0) - t, -step), step)
 
 
 @njit(cache=True)

@@ -32,7 +32,7 @@ import mujoco
 import numpy as np
 from numba import njit
 
-from suspension_sim.chassis_control import P_MAX_TORQUE, P_PERIOD_STEPS, S_CAP, S_COUNT, S_ESC, S_NCOLS, abs_update, control_params, esc_update, reset_state
+from suspension_sim.chassis_control import P_ESC, P_MAX_TORQUE, P_PERIOD_STEPS, S_CAP, S_COUNT, S_ESC, S_NCOLS, abs_update, control_params, esc_update, reset_state
 from suspension_sim.fileio import FileSafetyError
 from suspension_sim.kinematics import CornerKinematics
 from suspension_sim.mjcf import CORNERS, build_vehicle_xml, corner_infos, model_dir
@@ -103,6 +103,7 @@ def _step_kernel(xpos, xmat, cvel, subtree_com, qpos, ten_length, ten_velocity, 
     tick = ccstate[S_COUNT] <= 0.0
     if tick:  # the ABS / ESC controller rate
         ccstate[S_COUNT] = ccpar[P_PERIOD_STEPS]
+    if tick and ccpar[P_ESC] > 0.0:
         _vel_at(cvel, ref, chassis, xpos[chassis], v)
         yaw_rate = cvel[chassis, 0] * m[2] + cvel[chassis, 1] * m[5] + cvel[chassis, 2] * m[8]
         esc_update(ccpar, ccstate, yaw_rate, v[0] * m[0] + v[1] * m[3] + v[2] * m[6], v[0] * m[1] + v[1] * m[4] + v[2] * m[7],
@@ -199,7 +200,7 @@ def _step_kernel(xpos, xmat, cvel, subtree_com, qpos, ten_length, ten_velocity, 
         # Brakes (driver demand and ESC, limited by the ABS ceiling) and drive through the half-shaft.
         demand = controls[2] * cpar[i, C_BRAKE_SHARE] + ccstate[S_ESC + i]
         brake = min(demand, ccstate[S_CAP + i])
-        if tick and fz > 0.0:
+        if tick:  # on wheel speed against the wheel-centre speed, as ABS sees it (a lifted wheel too)
             abs_update(ccpar, ccstate, i, -vsx / max(avx, 1e-3), vx, brake, ccpar[P_MAX_TORQUE] * cpar[i, C_BRAKE_SHARE])
         frictionloss[idx[X_WHEEL_DOF, i]] = brake
         drive = 0.0
