@@ -17,8 +17,16 @@ MuJoCo's arrays in place and writes the applied forces, then ``mj_step2``. The k
 * per corner, the coil-over force ``max(0, k (L0 - L)) + bump stop + damper table(-dL/dt)`` on
   the tendon actuator, and the anti-roll bar torque ``-k_arb (theta_l - theta_r)`` on the lower arms;
 * aerodynamic drag and lift at the centre of pressure; brake torque as joint dry friction
-  (``dof_frictionloss``), so a braked car stands still; drive torque on the wheel motors, cut
-  above the maximum wheel speed.
+  (``dof_frictionloss``) on the wheel hinge, so a braked car stands still and the brake reaction
+  stays on the upright (anti-dive and anti-lift from the suspension geometry);
+* drive torque through half-shafts from a chassis-mounted differential: ``+T a`` on the wheel
+  about its spin axis ``a`` and ``-T a`` on the chassis body, none on the upright (the wheel
+  motors of the MJCF stay at zero). The suspension links then carry only the tire's longitudinal
+  force at the wheel centre, not the drive torque, so anti-squat and jacking come from the
+  link geometry seen from the wheel centre (inboard drive), as on a car with a body-mounted
+  differential. Cut above the maximum wheel speed and while ESC brakes;
+* ABS and ESC (:mod:`suspension_sim.chassis_control`) at their controller rate: the brake torque
+  of each wheel is ``min(driver share + ESC torque, ABS ceiling)``.
 
 Right-side tires are evaluated as mirror images of the left ones, so conicity and ply-steer
 offsets of the Magic Formula set cancel on a symmetric car, as on a well-aligned real one.
@@ -53,7 +61,7 @@ TIRE_COLUMNS = ("fz_N", "fx_N", "fy_N", "mz_Nm", "kappa", "alpha_rad", "contact_
 # Columns of the vehicle-level parameter row.
 (V_HALF_RHO_CDA, V_HALF_RHO_CLA, V_CP_X, V_CP_Z, V_DT, V_NCOLS) = range(6)
 # Rows of the integer index table (one column per corner).
-(X_WHEEL_BODY, X_WHEEL_DOF, X_LOWER_QADR, X_LOWER_DOF, X_TENDON, X_COIL_ACT, X_DRIVE_ACT, X_UPRIGHT_BODY, X_NROWS) = range(9)
+(X_WHEEL_BODY, X_WHEEL_DOF, X_LOWER_QADR, X_LOWER_DOF, X_TENDON, X_COIL_ACT, X_DRIVE_ACT, X_NROWS) = range(8)
 
 
 class DivergedRunError(RuntimeError):
@@ -206,11 +214,10 @@ def _step_kernel(xpos, xmat, cvel, subtree_com, qpos, ten_length, ten_velocity, 
         drive = 0.0
         if idx[X_DRIVE_ACT, i] >= 0 and not esc_on and abs(omega) < cpar[i, C_WMAX]:  # rev limiter; ESC cuts the drive
             drive = controls[1] * cpar[i, C_DRIVE_SHARE]
-        if idx[X_DRIVE_ACT, i] >= 0:
-            ctrl[idx[X_DRIVE_ACT, i]] = drive
-        # Half-shaft: the motor's reaction -drive (spin axis) on the upright is moved to the chassis.
-        ub = idx[X_UPRIGHT_BODY, i]
-        xfrc[ub, 3], xfrc[ub, 4], xfrc[ub, 5] = drive * ax0, drive * ax1, drive * ax2
+        # Half-shaft: +drive about the spin axis on the wheel, its reaction on the chassis (not the upright).
+        xfrc[b, 3] += drive * ax0
+        xfrc[b, 4] += drive * ax1
+        xfrc[b, 5] += drive * ax2
         react0 -= drive * ax0
         react1 -= drive * ax1
         react2 -= drive * ax2
@@ -336,7 +343,6 @@ class Simulator:
             idx[X_LOWER_DOF, i] = lower.dofadr[0]
             idx[X_TENDON, i] = m.tendon(f"{n}_coilover").id
             idx[X_COIL_ACT, i] = m.actuator(f"{n}_coilover").id
-            idx[X_UPRIGHT_BODY, i] = m.body_parentid[idx[X_WHEEL_BODY, i]]
             if n in driven:
                 idx[X_DRIVE_ACT, i] = m.actuator(f"{n}_drive").id
                 cpar[i, C_DRIVE_SHARE] = 1.0 / len(driven)
