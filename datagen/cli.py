@@ -178,6 +178,45 @@ def perf(vehicle: str = typer.Option("fs_car", "--vehicle", help=f"{VEHICLE_HELP
 
 
 @app.command()
+def fmvss126(vehicle: str = typer.Argument("all", help=f"{VEHICLE_HELP}, comma list, or 'all' (the road cars)."),
+             seed: int = typer.Option(0, "--seed", help="Run seed (it draws the steer direction, start and speed)."),
+             esc: bool = typer.Option(True, "--esc/--no-esc", help="Run with the car's ESC, or with it switched off."),
+             as_json: bool = typer.Option(False, "--json", help="JSON: one object per vehicle with the criteria.")) -> None:
+    """FMVSS 126 sine with dwell at 6.5 x the 0.3 g angle: yaw-rate ratios at COS + 1 s and + 1.75 s, lateral displacement."""
+    import dataclasses
+
+    from scenarios.fmvss126 import fmvss126 as criteria
+    from scenarios.registry import get
+    from scenarios.runner import run_flags, simulate
+
+    scenario = get("sine_with_dwell")
+    chosen = [v for v in _vehicles(vehicle) if vehicle != "all" or scenario.meant_for(v)]
+    for v in chosen:
+        if not scenario.meant_for(v):
+            fail(f"vehicle: {v.name} is not a road car; sine_with_dwell (FMVSS 126) is for the road cars")
+    results = []
+    for v in chosen:
+        driven = dataclasses.replace(v, chassis_control=dataclasses.replace(v.chassis_control, esc=esc and v.chassis_control.esc))
+        raw = simulate(driven, scenario, seed)
+        flags = run_flags(raw)
+        results.append({"vehicle": v.name, "esc": driven.chassis_control.esc, **criteria(raw, v.total_mass_kg).to_dict(),
+                        "spun": flags["spun"], "rolled_over": flags["rolled_over"], "esc_active_s": flags["esc_active_s"]})
+    if as_json:
+        typer.echo(json.dumps(results, indent=2))
+    else:
+        table = Table("vehicle", "ESC", "r(COS+1)/peak", "r(COS+1.75)/peak", "lateral (m)", "spun", "result",
+                      title=f"FMVSS 126 sine with dwell, seed {seed}: limits 0.35, 0.20, lateral at BOS + 1.07 s")
+        table.columns[0].no_wrap = True
+        for r in results:
+            table.add_row(r["vehicle"], "on" if r["esc"] else "off", f"{r['yaw_rate_ratio_1s']:.3f}", f"{r['yaw_rate_ratio_1p75s']:.3f}",
+                          f"{r['lateral_displacement_m']:.2f} >= {r['displacement_limit_m']:g}", "yes" if r["spun"] else "no",
+                          "[green]pass[/]" if r["passed"] else "[red]FAIL[/]")
+        console.print(table)
+    if not all(r["passed"] for r in results):
+        raise typer.Exit(1)
+
+
+@app.command()
 def schema(as_json: bool = typer.Option(False, "--json", help="JSON: one object per column, with rates and noise.")) -> None:
     """The data-set columns: name, dtype, unit, kind, corner, sensor noise, description; output rates per group."""
     from datagen.card import noise_text, schema_rows

@@ -3,13 +3,16 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import tomllib
 
 import mujoco
 import numpy as np
 import pytest
+from typer.testing import CliRunner
 
+from datagen.cli import app
 from scenarios.fmvss126 import fmvss126, sine_with_dwell_criteria
 from scenarios.runner import ROLLOVER_TILT_RAD, run_flags, simulate
 from suspension_sim.mjcf import CORNERS
@@ -142,3 +145,13 @@ def test_bad_chassis_control_section_names_the_field(key, value, message):
     raw["chassis_control"][key] = value
     with pytest.raises(VehicleFileError, match=message.replace(".", r"\.")):
         vehicle_from_dict(raw, source="compact.toml", base_dir=VEHICLES_DIR)
+
+
+def test_fmvss126_command_reports_the_criteria_and_refuses_the_fs_car():
+    runner = CliRunner()
+    ok = runner.invoke(app, ["fmvss126", "compact", "--json"])
+    assert ok.exit_code == 0, ok.output
+    (row,) = json.loads(ok.stdout)
+    assert row["vehicle"] == "compact" and row["esc"] and row["passed"] and row["yaw_rate_ratio_1s"] <= 0.35
+    bad = runner.invoke(app, ["fmvss126", "fs_car"])
+    assert bad.exit_code == 2 and bad.output.strip().count("\n") == 0 and "fs_car" in bad.output
