@@ -6,9 +6,12 @@
   at the wheel's full torque per ``abs_dump_time_s``, above ``abs_reapply_slip`` it rises at the
   full torque per ``abs_rise_time_s``, in between it holds: the wheel cycles around the slip of the
   friction peak (about -0.1 to -0.15; passenger-car ABS cycles at up to about 10 Hz).
-* ESC: yaw-rate reference of the linear single-track model, ``r_ref = v delta / (L + K_us v^2)``
+* ESC: yaw-rate reference of the linear single-track model, ``r_ss = v delta / (L + K_us v^2)``
   (``delta`` the mean road-wheel angle, ``K_us >= 0`` the tires-only understeer gradient), limited
-  to the friction the controller assumes, ``|r_ref| <= mu g / v``. The corrective yaw moment is
+  to the friction the controller assumes, ``|r_ss| <= mu g / v``, then lagged by the car's yaw
+  response (first order, ``esc_reference_lag_s``) into ``r_ref``; the dead band on the yaw-rate
+  error grows with ``|r_ref|`` (``esc_yaw_deadband_rad_per_s + esc_yaw_deadband_share |r_ref|``),
+  so a car that follows its driver is left alone. The corrective yaw moment is
   ``M = -I_z (k_p e + k_d de/dt) + I_z k_beta (beta - sat(beta))`` with the yaw-rate error ``e``
   beyond its dead band and the body slip ``beta`` beyond its threshold. One wheel is braked: the
   outer front when ``M`` opposes the yaw rate (oversteer), the inner rear when it adds to it
@@ -27,9 +30,10 @@ from suspension_sim.vehicle import GRAVITY_M_PER_S2, Vehicle
 # Vehicle-level controller parameters (one row passed to the kernel).
 (P_ABS, P_ESC, P_PERIOD_STEPS, P_PERIOD_S, P_RELEASE, P_REAPPLY, P_ABS_VMIN, P_DUMP_PER_S, P_RISE_PER_S, P_ESC_VMIN, P_MU_G,
  P_DEADBAND, P_KP, P_KD, P_BETA_THR, P_KBETA, P_IZ, P_WHEELBASE, P_KUS, P_STEER_RATIO, P_ESC_MAX, P_ESC_RATE, P_HALF_TRACK_F,
- P_HALF_TRACK_R, P_RADIUS_F, P_RADIUS_R, P_MAX_TORQUE, P_NCOLS) = range(28)
-# Controller state: ABS torque ceilings and ESC torques per wheel, the tick countdown, the last yaw-rate error.
-(S_CAP, S_ESC, S_COUNT, S_EPREV, S_NCOLS) = (0, 4, 8, 9, 10)
+ P_HALF_TRACK_R, P_RADIUS_F, P_RADIUS_R, P_MAX_TORQUE, P_DEADBAND_SHARE, P_REF_LAG, P_NCOLS) = range(30)
+# Controller state: ABS torque ceilings and ESC torques per wheel, the tick countdown, the last yaw-rate
+# error, the lagged yaw-rate reference.
+(S_CAP, S_ESC, S_COUNT, S_EPREV, S_RREF, S_NCOLS) = (0, 4, 8, 9, 10, 11)
 
 
 def axle_cornering_stiffness_N_per_rad(vehicle: Vehicle) -> tuple[float, float]:
@@ -62,6 +66,7 @@ def control_params(vehicle: Vehicle, dt_s: float) -> np.ndarray:
     p[P_DUMP_PER_S], p[P_RISE_PER_S] = 1.0 / cc.abs_dump_time_s, 1.0 / cc.abs_rise_time_s
     p[P_ESC_VMIN], p[P_MU_G] = cc.esc_min_speed_m_per_s, cc.esc_friction_coefficient * GRAVITY_M_PER_S2
     p[P_DEADBAND], p[P_KP], p[P_KD] = cc.esc_yaw_deadband_rad_per_s, cc.esc_yaw_gain_per_s, cc.esc_yaw_derivative_s
+    p[P_DEADBAND_SHARE], p[P_REF_LAG] = cc.esc_yaw_deadband_share, cc.esc_reference_lag_s
     p[P_BETA_THR], p[P_KBETA] = cc.esc_slip_threshold_rad, cc.esc_slip_gain_per_s2
     a, b = ch.cg_behind_front_axle_m, ch.wheelbase_m - ch.cg_behind_front_axle_m
     p[P_IZ] = ch.inertia_kg_m2[2] + 2.0 * (vehicle.front.unsprung_mass_kg * a * a + vehicle.rear.unsprung_mass_kg * b * b)
@@ -88,13 +93,15 @@ def esc_update(params: np.ndarray, state: np.ndarray, yaw_rate: float, u: float,
     j, target = -1, 0.0
     if u > params[P_ESC_VMIN]:
         delta = steering_wheel_rad / params[P_STEER_RATIO]
-        r_ref = u * delta / (params[P_WHEELBASE] + params[P_KUS] * u * u)
+        r_ss = u * delta / (params[P_WHEELBASE] + params[P_KUS] * u * u)
         limit = params[P_MU_G] / u
-        r_ref = min(max(r_ref, -limit), limit)
+        r_ss = min(max(r_ss, -limit), limit)
+        r_ref = state[S_RREF] + (r_ss - state[S_RREF]) * params[P_PERIOD_S] / (params[P_REF_LAG] + params[P_PERIOD_S])
+        state[S_RREF] = r_ref
         e = yaw_rate - r_ref
         de = (e - state[S_EPREV]) / params[P_PERIOD_S]
         state[S_EPREV] = e
-        db = params[P_DEADBAND]
+        db = params[P_DEADBAND] + params[P_DEADBAND_SHARE] * abs(r_ref)
         e_out = e - min(max(e, -db), db)
         moment = 0.0
         if e_out != 0.0:
@@ -110,6 +117,7 @@ def esc_update(params: np.ndarray, state: np.ndarray, yaw_rate: float, u: float,
             target = min(abs(moment) * radius / half, params[P_ESC_MAX])
     else:
         state[S_EPREV] = 0.0
+        state[S_RREF] = yaw_rate
     step = params[P_ESC_RATE] * params[P_PERIOD_S]
     for i in range(4):
         t = state[S_ESC + i]

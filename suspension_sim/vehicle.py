@@ -211,6 +211,8 @@ class ChassisControl:
     esc_min_speed_m_per_s: float = 5.0
     esc_friction_coefficient: float = 0.9  # the friction the yaw-rate reference assumes: |r_ref| <= mu g / v
     esc_yaw_deadband_rad_per_s: float = 0.05
+    esc_yaw_deadband_share: float = 0.2  # ... plus this share of |r_ref|
+    esc_reference_lag_s: float = 0.15  # first-order lag of the steady-state yaw-rate reference
     esc_yaw_gain_per_s: float = 10.0  # yaw moment I_z k_p (r - r_ref)
     esc_yaw_derivative_s: float = 0.05  # ... plus I_z k_d d(r - r_ref)/dt
     esc_slip_threshold_rad: float = 0.07
@@ -498,7 +500,8 @@ def validate_vehicle(v: Vehicle) -> None:
     cc = v.chassis_control
     for name in ("period_s", "abs_dump_time_s", "abs_rise_time_s", "esc_friction_coefficient", "esc_max_brake_share", "esc_rise_time_s"):
         fail.positive(f"chassis_control.{name}", getattr(cc, name))
-    for name in ("abs_min_speed_m_per_s", "esc_min_speed_m_per_s", "esc_yaw_deadband_rad_per_s", "esc_yaw_gain_per_s",
+    for name in ("abs_min_speed_m_per_s", "esc_min_speed_m_per_s", "esc_yaw_deadband_rad_per_s", "esc_yaw_deadband_share",
+                 "esc_reference_lag_s", "esc_yaw_gain_per_s",
                  "esc_yaw_derivative_s", "esc_slip_threshold_rad", "esc_slip_gain_per_s2"):
         fail.non_negative(f"chassis_control.{name}", getattr(cc, name))
     if not -1.0 < cc.abs_release_slip < cc.abs_reapply_slip < 0.0:
