@@ -291,7 +291,9 @@ class Simulator:
     """One vehicle on one road: build, settle to static equilibrium, step with controls, read out.
 
     ``tire_state`` holds the true tire forces of the last step (columns ``TIRE_COLUMNS``, rows
-    ``CORNERS``); ``sensor(name)`` reads any named MuJoCo sensor of the model.
+    ``CORNERS``; the applied brake and drive torque, ABS and ESC activity per wheel included);
+    ``control_state`` the ABS / ESC controller state (:mod:`suspension_sim.chassis_control`);
+    ``sensor(name)`` reads any named MuJoCo sensor of the model.
     """
 
     def __init__(self, vehicle: Vehicle, road: Road | RoadSpec | None = None, model: mujoco.MjModel | None = None) -> None:
