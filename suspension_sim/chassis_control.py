@@ -17,6 +17,10 @@
   outer front when ``M`` opposes the yaw rate (oversteer), the inner rear when it adds to it
   (understeer), with ``T = |M| r / (t / 2)`` (braking a right wheel turns the car right), rate
   limited; the drive torque is cut while ESC brakes.
+
+The kernel (``suspension_sim.simulator._step_kernel``, cached by numba) compiles these functions and
+indices in; numba checks only ``simulator.py`` for changes, so after editing this module delete
+``suspension_sim/__pycache__/simulator._step_kernel-*.nb*`` (as after editing ``tire.py`` or ``road.py``).
 """
 
 from __future__ import annotations

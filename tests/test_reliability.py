@@ -393,7 +393,10 @@ def test_item8_a_truncated_pair_file_is_trained_again(tiny, tmp_path):
 # --- 9. spin-outs are flagged ------------------------------------------------------------------
 
 def test_item9_spun_runs_are_flagged_in_manifest_and_metadata_and_counted_by_the_benchmark(tmp_path):
-    preset = Preset("spin", "issue 16 test", vehicles=("compact", "sports_coupe"), fs_vehicles=("fs_car",), data_seeds=2,
+    no_esc = tmp_path / "sports_coupe_no_esc.toml"  # with its ESC the sports coupe holds the road too
+    no_esc.write_text((VEHICLES_DIR / "sports_coupe.toml").read_text().replace('name = "sports_coupe"', 'name = "sports_coupe_no_esc"')
+                      .replace("esc = true", "esc = false"))
+    preset = Preset("spin", "issue 16 test", vehicles=("compact", str(no_esc)), fs_vehicles=("fs_car",), data_seeds=2,
                     duration_s=None, seeds=1, budget=Budget(max_epochs=1, max_minutes=0.05),
                     split=SplitConfig(seed=0, test_fraction=0.5, val_fraction=0.0), workers=2)
     scenario = BenchScenario("emergency", "Emergency Driving", "emergency", "sine_with_dwell", False)
@@ -401,7 +404,7 @@ def test_item9_spun_runs_are_flagged_in_manifest_and_metadata_and_counted_by_the
     (root,) = [p for p in (tmp_path / "data").iterdir() if p.is_dir()]
     runs = {e["run_id"]: e for e in read_manifest(root)["runs"]}
     spun = sorted(r for r, e in runs.items() if e["spun"])
-    assert spun == [f"emergency/sine_with_dwell/sports_coupe/{s}" for s in (0, 1)]  # 50 deg body slip; the compact holds
+    assert spun == [f"emergency/sine_with_dwell/sports_coupe_no_esc/{s}" for s in (0, 1)]  # 50 deg body slip; the compact holds
     for e in runs.values():
         meta = read_run(root / e["path"]).meta
         assert meta["spun"] == e["spun"] and (meta["max_body_slip_rad"] > np.radians(30)) == e["spun"]
