@@ -11,9 +11,11 @@
   to the friction the controller assumes, ``|r_ss| <= mu g / v``, then lagged by the car's yaw
   response (first order, ``esc_reference_lag_s``) into ``r_ref``; the dead band on the yaw-rate
   error grows with ``|r_ref|`` (``esc_yaw_deadband_rad_per_s + esc_yaw_deadband_share |r_ref|``),
-  so a car that follows its driver is left alone. The corrective yaw moment is
-  ``M = -I_z (k_p e + k_d de/dt) + I_z k_beta (beta - sat(beta))`` with the yaw-rate error ``e``
-  beyond its dead band and the body slip ``beta`` beyond its threshold. One wheel is braked: the
+  so a car that follows its driver is left alone. The body-slip reference is the single-track
+  model's steady state at ``r_ref``, ``beta_ref = r_ref (b / v - m a v / (L C_r))`` (kinematic slip
+  of the CG less the rear slip angle). The corrective yaw moment is
+  ``M = -I_z (k_p e + k_d de/dt) + I_z k_beta (db - sat(db))`` with the yaw-rate error ``e`` beyond
+  its dead band and ``db = beta - beta_ref`` beyond its threshold. One wheel is braked: the
   outer front when ``M`` opposes the yaw rate (oversteer), the inner rear when it adds to it
   (understeer), with ``T = |M| r / (t / 2)`` (braking a right wheel turns the car right), rate
   limited; the drive torque is cut while ESC brakes.
@@ -34,7 +36,7 @@ from suspension_sim.vehicle import GRAVITY_M_PER_S2, Vehicle
 # Vehicle-level controller parameters (one row passed to the kernel).
 (P_ABS, P_ESC, P_PERIOD_STEPS, P_PERIOD_S, P_RELEASE, P_REAPPLY, P_ABS_VMIN, P_DUMP_PER_S, P_RISE_PER_S, P_ESC_VMIN, P_MU_G,
  P_DEADBAND, P_KP, P_KD, P_BETA_THR, P_KBETA, P_IZ, P_WHEELBASE, P_KUS, P_STEER_RATIO, P_ESC_MAX, P_ESC_RATE, P_HALF_TRACK_F,
- P_HALF_TRACK_R, P_RADIUS_F, P_RADIUS_R, P_MAX_TORQUE, P_DEADBAND_SHARE, P_REF_LAG, P_NCOLS) = range(30)
+ P_HALF_TRACK_R, P_RADIUS_F, P_RADIUS_R, P_MAX_TORQUE, P_DEADBAND_SHARE, P_REF_LAG, P_CG_TO_REAR, P_REAR_SLIP_GAIN, P_NCOLS) = range(32)
 # Controller state: ABS torque ceilings and ESC torques per wheel, the tick countdown, the last yaw-rate
 # error, the lagged yaw-rate reference.
 (S_CAP, S_ESC, S_COUNT, S_EPREV, S_RREF, S_NCOLS) = (0, 4, 8, 9, 10, 11)
@@ -81,6 +83,8 @@ def control_params(vehicle: Vehicle, dt_s: float) -> np.ndarray:
     p[P_HALF_TRACK_F], p[P_HALF_TRACK_R] = 0.5 * vehicle.front.track_m, 0.5 * vehicle.rear.track_m
     p[P_RADIUS_F], p[P_RADIUS_R] = vehicle.front.tire.unloaded_radius_m, vehicle.rear.tire.unloaded_radius_m
     p[P_MAX_TORQUE] = vehicle.brakes.max_torque_Nm
+    p[P_CG_TO_REAR] = b
+    p[P_REAR_SLIP_GAIN] = vehicle.total_mass_kg * a / (ch.wheelbase_m * axle_cornering_stiffness_N_per_rad(vehicle)[1])
     return p
 
 
@@ -110,7 +114,7 @@ def esc_update(params: np.ndarray, state: np.ndarray, yaw_rate: float, u: float,
         moment = 0.0
         if e_out != 0.0:
             moment = -params[P_IZ] * (params[P_KP] * e_out + params[P_KD] * de)
-        beta = np.arctan2(v_lat, u)
+        beta = np.arctan2(v_lat, u) - r_ref * (params[P_CG_TO_REAR] / u - params[P_REAR_SLIP_GAIN] * u)
         thr = params[P_BETA_THR]
         moment += params[P_IZ] * params[P_KBETA] * (beta - min(max(beta, -thr), thr))
         if moment != 0.0:
