@@ -14,7 +14,7 @@
 * Open-loop steering programs (a steering robot, no delay): NHTSA fishhook and FMVSS 126 sine
   with dwell, as tables of (time, steering-wheel angle).
 * Throttle modulation on wheel spin (:class:`TractionLimiter`) in every closed-loop driver.
-* Emergency braking with a slip limiter (:class:`SlipLimiter`): the brake torque is regulated on
+* Emergency braking: the full pedal on a car with ABS; without, a slip limiter (:class:`SlipLimiter`): the brake torque is regulated on
   the worst wheel's slip ratio towards -0.1 and released by a factor when a wheel's slip falls
   below -0.15 (or its circumferential speed collapses). The car has one brake line (fixed front
   bias), so the limiter acts on the total torque.
@@ -29,15 +29,17 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from scenarios.courses import RoadPath
+from suspension_sim.chassis_control import understeer_gradient_rad_per_m_per_s2
 from suspension_sim.control import SpeedController
 from suspension_sim.simulator import T_DEFL, T_FZ, T_KAPPA, T_OMEGA, T_VX, Controls
-from suspension_sim.tire import magic_formula, mf_mu_y, params_array
+from suspension_sim.tire import mf_mu_y, params_array
 from suspension_sim.vehicle import GRAVITY_M_PER_S2, Vehicle
 
 DRIVER_DT_S = 0.01  # the driver runs every 10 physics steps
 STOP_DECEL_M_PER_S2 = 2.0  # approach to a stop line
 PULL_AWAY_M_PER_S2 = 1.5  # target-speed ramp after a stop
 HOLD_BRAKE_SHARE = 0.3  # of the maximum brake torque, to hold the car at rest
+PANIC_BRAKE_RISE_S = 0.2  # pedal and pressure build-up of a panic stop, zero to full brake torque (chosen, not sourced)
 
 
 @dataclass(frozen=True)
@@ -89,25 +91,6 @@ class DriverParams:
 
 
 # --- vehicle characteristics the driver knows -------------------------------------------------
-
-
-def axle_cornering_stiffness_N_per_rad(vehicle: Vehicle) -> tuple[float, float]:
-    """Front and rear axle cornering stiffness (two tires each) at the static loads."""
-    out = []
-    for axle, load in zip((vehicle.front, vehicle.rear), vehicle.static_axle_loads_N()):
-        p = params_array(axle.tire)
-        h = 1e-4
-        fy = magic_formula(p, 0.5 * load, 0.0, np.array([-h, h]))[1]
-        out.append(float(abs(fy[1] - fy[0]) / (2.0 * h)) * 2.0)
-    return out[0], out[1]
-
-
-def understeer_gradient_rad_per_m_per_s2(vehicle: Vehicle) -> float:
-    """Linear understeer gradient ``K_us = m_f / C_f - m_r / C_r`` (axle masses over cornering
-    stiffness, tires only: no load transfer or compliance)."""
-    c_f, c_r = axle_cornering_stiffness_N_per_rad(vehicle)
-    w_f, w_r = vehicle.static_axle_loads_N()
-    return (w_f / c_f - w_r / c_r) / GRAVITY_M_PER_S2
 
 
 def lateral_limit_m_per_s2(vehicle: Vehicle) -> float:
@@ -402,8 +385,9 @@ class TractionLimiter:
 
 
 class BrakingDriver(PathDriver):
-    """Lane keeping at the entry speed, then at ``brake_at_s`` full braking through the slip
-    limiter until the car stands, then holding it."""
+    """Lane keeping at the entry speed, then at ``brake_at_s`` full braking until the car stands, then
+    holding it: a panic stop, the full pedal reached in ``PANIC_BRAKE_RISE_S``, where the car has ABS
+    (it modulates each wheel), else through the slip limiter."""
 
     def __init__(self, vehicle: Vehicle, path: RoadPath, profile: np.ndarray, params: DriverParams,
                  brake_at_s: float) -> None:
@@ -415,8 +399,11 @@ class BrakingDriver(PathDriver):
         if state.t_s < self.brake_at_s:
             return super().controls(state)
         sw = self.steering(state)
+        full = self.vehicle.brakes.max_torque_Nm
         if state.speed_m_per_s < 0.3:
-            return Controls(sw, 0.0, self.vehicle.brakes.max_torque_Nm)
+            return Controls(sw, 0.0, full)
+        if self.vehicle.chassis_control.abs:
+            return Controls(sw, 0.0, full * min(1.0, (state.t_s - self.brake_at_s) / PANIC_BRAKE_RISE_S))
         return Controls(sw, 0.0, self.limiter(state.tires))
 
 
