@@ -48,9 +48,10 @@ if TYPE_CHECKING:
     import pandas
     import pyarrow.dataset as pads
 
+# 4: sensor noise and biases seeded per run id (vehicle, scenario, seed), not per seed
 # 3: the hive partition keys (group, scenario, vehicle) only in the path; _manifest.json, _DATACARD.md
 # 2: Parquet page checksums, spun and max_body_slip_rad in the metadata
-FORMAT_VERSION = 3
+FORMAT_VERSION = 4
 METADATA_KEY = b"wheel_load_lab"
 PARTITIONS = ("group", "scenario", "vehicle")  # hive partition keys: in the path, not in the file
 FILE_COLUMNS = tuple(n for n in COLUMN_NAMES if n not in PARTITIONS)  # what a run file holds, in schema order

@@ -18,15 +18,16 @@ Pipeline of one run (1 kHz simulator channels in, output rate out):
    ``sqrt(noise_std^2 + noise_density^2 rate / 2)`` (a density spread over the output band),
    Bernoulli-Gaussian spikes ``s`` (probability ``spike_prob`` per sample, std ``spike_std``: the
    rare extreme observations), clipping at the full scale and quantisation to the resolution.
-   Each channel draws from ``default_rng([NOISE_STREAM, seed, crc32(column)])``: reproducible
-   from the run seed and independent of the other channels and of the scenario's own randomness.
+   Each channel draws from ``default_rng(run_entropy(NOISE_STREAM, vehicle, scenario, seed, column))``
+   (:func:`suspension_sim.seeding.run_entropy`): reproducible from the run id and independent
+   across runs (two runs sharing a seed but not a vehicle or a scenario get different biases and
+   noise), across channels, and of the scenario's own randomness.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
-import zlib
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -37,6 +38,7 @@ from datagen.schema import COLUMNS, RAW_RATE_HZ, TIME_KEY, clean_name, column
 from suspension_sim.channels import measurands, truth
 from suspension_sim.mjcf import CORNERS
 from suspension_sim.rawrun import RawRun
+from suspension_sim.seeding import run_entropy
 from suspension_sim.simulator import (
     T_FZ,
 )
@@ -234,7 +236,7 @@ def sample(raw: RawRun, vehicle: Vehicle, config: SensorConfig = SensorConfig())
     for name in meas:
         clean = by_name[name]
         spec = config.noise.for_column(name)
-        rng = np.random.default_rng([NOISE_STREAM, int(raw.seed), zlib.crc32(name.encode())])
+        rng = np.random.default_rng(run_entropy(NOISE_STREAM, raw.vehicle_name, raw.scenario_name, int(raw.seed), name))
         out[name] = spec.apply(clean, rate, rng)
         out[clean_name(name)] = clean
     for i, c in enumerate(CORNERS):

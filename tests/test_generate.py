@@ -12,7 +12,7 @@ from typer.testing import CliRunner
 
 from datagen.card import CARD, READING_SNIPPET
 from datagen.cli import app
-from datagen.dataset import FILE_COLUMNS, PARTITIONS, open_dataset, read_run, sha256_file
+from datagen.dataset import FILE_COLUMNS, FORMAT_VERSION, PARTITIONS, open_dataset, read_run, sha256_file
 from datagen.generate import MANIFEST, OLD_MANIFEST, GenerateError, generate, read_manifest
 from datagen.schema import COLUMN_NAMES, COLUMNS, SENSORS, column
 from scenarios import registry
@@ -222,7 +222,7 @@ def test_the_data_card_lists_every_column_and_every_sensors_noise(first):
     assert "## Variation level\n\nnone: every run simulates the nominal vehicle" in card
     assert "Apache-2.0" in card and "## Known limitations" in card and "without enveloping" in card
     assert f"--scenario {SCENARIO} --vehicles {VEHICLES} --seeds 2 --duration 1 --out <this folder>" in card
-    assert str(first) not in card and "| format_version | 3 |" in card  # no paths; byte-identical across roots (test above)
+    assert str(first) not in card and f"| format_version | {FORMAT_VERSION} |" in card  # no paths; byte-identical across roots (test above)
 
 
 def test_an_older_format_root_is_one_line_and_left_alone(tmp_path):

@@ -181,6 +181,26 @@ def test_noise_is_reproducible_from_the_run_seed(road_run):
         assert np.array_equal(a.columns[clean_name(name)], c.columns[clean_name(name)])
 
 
+def test_runs_sharing_a_seed_but_not_a_vehicle_or_scenario_have_independent_noise(road_run):
+    """Noise is seeded per run id: same seed, other vehicle (or scenario) -> other biases, uncorrelated noise."""
+    vehicle, raw = road_run
+    a = sample(raw, vehicle)
+    for other in (dataclasses.replace(raw, vehicle_name="other_car"), dataclasses.replace(raw, scenario_name="other_manoeuvre")):
+        b = sample(other, vehicle)
+        biases_differ = 0
+        for name in SENSORS:
+            ea = a.columns[name] - a.columns[clean_name(name)]
+            eb = b.columns[name] - b.columns[clean_name(name)]
+            assert np.array_equal(a.columns[clean_name(name)], b.columns[clean_name(name)])
+            wa, wb = ea - np.median(ea), eb - np.median(eb)
+            if wa.std() > 0 and wb.std() > 0:
+                assert abs(np.corrcoef(wa, wb)[0, 1]) < 0.1, name  # 3000 samples: |r| of independent noise ~ 0.02
+            spec = NoiseConfig().for_column(name)
+            if spec.bias_std > 0:
+                biases_differ += abs(np.median(ea) - np.median(eb)) > 0.1 * spec.bias_std
+        assert biases_differ >= 0.8 * sum(NoiseConfig().for_column(n).bias_std > 0 for n in SENSORS)
+
+
 def test_without_errors_readings_equal_the_clean_twins(road_run):
     vehicle, raw = road_run
     s = sample(raw, vehicle, SensorConfig(noise=NoiseConfig().without_errors()))
