@@ -316,7 +316,7 @@ def data_card(root: str | Path, manifest: dict[str, Any]) -> str:
         lo, hi = d["speed_band_m_per_s"]
         vehicles = d["vehicles"] if isinstance(d["vehicles"], str) else ",".join(d["vehicles"])
         about = f"{_params(d['params'])}; {d['description']}" if d["params"] else d["description"]
-        srows.append([name, d["group"], vehicles, ran, _num(d["duration_s"]), f"{_num(lo)}-{_num(hi)}", str(d["road_class"] or "-"),
+        srows.append([name, d["group"], vehicles, ran, _num(d["duration_s"]), f"{_num(lo)}-{_num(hi)}", _road_class(d["road_class"]),
                       _num(d["mu"]), ", ".join(d["events"]) or "-", about, str(scounts[name])])
     add(_table(["scenario", "group", "meant for", "simulated s per run", "registry duration s", "speed band m/s", "road class",
                 "mu", "road events", "parameters (a-b: drawn per run); description", "runs"], srows))
@@ -403,6 +403,13 @@ def _channel(d: Any) -> ChannelNoise | None:
         return ChannelNoise(**{k: (v if k == "source" else float(v)) for k, v in d.items() if k in known})
     except (TypeError, ValueError):
         return None
+
+
+def _road_class(road_class: str | dict[str, float] | None) -> str:
+    """A fixed ISO class, "-" for none, or the per-run distribution ("B 20 %, C 50 %, D 30 %")."""
+    if isinstance(road_class, dict):
+        return ", ".join(f"{c} {100.0 * p:.0f} %" for c, p in road_class.items())
+    return str(road_class or "-")
 
 
 def _params(params: dict[str, Any]) -> str:

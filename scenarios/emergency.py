@@ -10,6 +10,16 @@ open-loop steering tests.
 * ``fishhook`` (NHTSA) and ``sine_with_dwell`` (FMVSS 126): steering-robot programs with the
   amplitude 6.5 times the steering-wheel angle that gives 0.3 g in a slowly increasing steer at
   80 km/h (13.5 deg/s ramp; linear fit over 0.1-0.375 g, as NHTSA does).
+
+Road classes (ISO 8608), drawn per road seed (:func:`scenarios.registry.road_class_of`):
+
+* :data:`PUBLIC_ROAD` (A 25 %, B 45 %, C 30 %) for the avoidance manoeuvres that happen in
+  traffic, ``double_lane_change`` and ``emergency_braking``: motorway to worn secondary road.
+* :data:`SHOULDER` (B 20 %, C 50 %, D 30 %) for ``distracted_driving``: the car leaves the lane
+  onto an unpaved or broken shoulder; the one random surface covers lane and shoulder, so its class
+  is the shoulder's, and the edge drop and potholes come on top.
+* :data:`PROVING_GROUND` (A 60 %, B 40 %) for ``fishhook`` and ``sine_with_dwell``: NHTSA and
+  FMVSS 126 run them on a proving ground's smooth, uniform pavement.
 """
 
 from __future__ import annotations
@@ -42,6 +52,9 @@ KMH = 1.0 / 3.6
 LANE_WIDTH_M = 3.5
 ALERT_DRIVER = DriverParams(preview_time_s=0.35, min_lookahead_m=2.0, reaction_delay_s=0.1, max_steering_rate_rad_per_s=15.0,
                             prediction_time_s=0.12)
+PUBLIC_ROAD = (("A", 0.25), ("B", 0.45), ("C", 0.30))
+SHOULDER = (("B", 0.20), ("C", 0.50), ("D", 0.30))
+PROVING_GROUND = (("A", 0.60), ("B", 0.40))
 STARTLED_DRIVER = DriverParams(preview_time_s=0.45, min_lookahead_m=2.0, reaction_delay_s=0.05, max_steering_rate_rad_per_s=12.0,
                                prediction_time_s=0.05)
 
@@ -86,7 +99,7 @@ def _double_lane_change(sc: Scenario, vehicle: Vehicle, rng: np.random.Generator
 register(Scenario(
     name="double_lane_change", group="emergency",
     description="ISO 3888-2 obstacle avoidance (moose test) through its cone lanes, throttle released at lane 1.",
-    vehicles="road", duration_s=9.0, speed_band_m_per_s=(45.0 * KMH, 65.0 * KMH), road_class="A", mu=1.0,
+    vehicles="road", duration_s=9.0, speed_band_m_per_s=(45.0 * KMH, 65.0 * KMH), road_class=PUBLIC_ROAD, mu=1.0,
     build=_double_lane_change,
     params={"lead_in_m": 50.0, "start_s_m": 5.0, "cone_margin_m": (0.09, 0.11),
             "planned_lateral_acceleration_g": (0.55, 0.65)}))
@@ -114,7 +127,7 @@ def _emergency_braking(sc: Scenario, vehicle: Vehicle, rng: np.random.Generator)
 register(Scenario(
     name="emergency_braking", group="emergency",
     description="Straight-line full braking from 100 km/h to a stop with a wheel-slip limiter.",
-    vehicles="road", duration_s=8.0, speed_band_m_per_s=(98.0 * KMH, 102.0 * KMH), road_class="A", mu=1.0,
+    vehicles="road", duration_s=8.0, speed_band_m_per_s=(98.0 * KMH, 102.0 * KMH), road_class=PUBLIC_ROAD, mu=1.0,
     build=_emergency_braking, params={"brake_at_s": (1.5, 2.5)}))
 
 
@@ -164,7 +177,7 @@ def _distracted_driving(sc: Scenario, vehicle: Vehicle, rng: np.random.Generator
 register(Scenario(
     name="distracted_driving", group="emergency",
     description="Drift onto a rough shoulder over an edge drop, late overcorrection, counter-steer and recovery.",
-    vehicles="road", duration_s=16.0, speed_band_m_per_s=(70.0 * KMH, 85.0 * KMH), road_class="B", mu=1.0,
+    vehicles="road", duration_s=16.0, speed_band_m_per_s=(70.0 * KMH, 85.0 * KMH), road_class=SHOULDER, mu=1.0,
     build=_distracted_driving, events=("edge_drop", "pothole"),
     params={"distract_at_s": (2.0, 3.0), "drift_radius_m": (500.0, 800.0), "wheels_over_edge_m": (0.3, 0.6),
             "overcorrect_lateral_acceleration_g": (1.0, 1.2), "overcorrect_hold_s": (0.7, 0.9),
@@ -249,13 +262,13 @@ def _sine_with_dwell(sc: Scenario, vehicle: Vehicle, rng: np.random.Generator) -
 register(Scenario(
     name="fishhook", group="emergency",
     description="NHTSA fishhook: 720 deg/s steer to 6.5 x the 0.3 g angle, 250 ms dwell, counter-steer, hold; coasting.",
-    vehicles="road", duration_s=8.0, speed_band_m_per_s=(56.0 * KMH, 72.0 * KMH), road_class="A", mu=1.0,
+    vehicles="road", duration_s=8.0, speed_band_m_per_s=(56.0 * KMH, 72.0 * KMH), road_class=PROVING_GROUND, mu=1.0,
     build=_fishhook, params={"steer_at_s": (1.5, 2.0), "amplitude_factor": 6.5, "max_amplitude_deg": 270.0, "dwell_s": 0.25}))
 
 register(Scenario(
     name="sine_with_dwell", group="emergency",
     description="FMVSS 126 sine with dwell: 0.7 Hz, 0.5 s dwell, 6.5 x the 0.3 g angle, from 80 km/h coasting.",
-    vehicles="road", duration_s=7.0, speed_band_m_per_s=(79.0 * KMH, 81.0 * KMH), road_class="A", mu=1.0,
+    vehicles="road", duration_s=7.0, speed_band_m_per_s=(79.0 * KMH, 81.0 * KMH), road_class=PROVING_GROUND, mu=1.0,
     build=_sine_with_dwell,
     params={"steer_at_s": (1.5, 2.0), "amplitude_factor": 6.5, "max_amplitude_deg": 270.0, "frequency_hz": 0.7,
             "dwell_s": 0.5}))

@@ -7,6 +7,12 @@ road, the start pose and speed, the driver and the realised parameters. ``Scenar
 seeds the generator with ``default_rng(seed)``; the road seed is its first draw, so one seed
 gives the same road to every vehicle.
 
+Road class: a fixed ISO 8608 class (or None: flat), or a distribution over classes, ((class,
+probability), ...), from which each road draws its class with a generator seeded by
+(:data:`ROAD_CLASS_STREAM`, road seed) (:func:`road_class_of`): reproducible from the seed,
+shared by every vehicle of that seed like the rest of the road, and without shifting the
+manoeuvre's other draws.
+
 Vehicle sets: ``"road"`` is every vehicle of the family that is not a Formula Student car,
 ``"fs"`` every one that is (``vehicle_class == "formula_student"``); an explicit tuple names them.
 """
@@ -20,13 +26,15 @@ from typing import Any, Protocol
 import numpy as np
 
 from scenarios.driver import VehicleState
-from suspension_sim.road import RoadEvent, RoadSpec
+from suspension_sim.road import ISO_GD_N0_M3, RoadEvent, RoadSpec
 from suspension_sim.simulator import Controls
 from suspension_sim.vehicle import Vehicle, load_vehicle, vehicle_names
 
 GROUPS = ("normal", "emergency", "fs")
 VEHICLE_SETS = ("road", "fs")
 FS_VEHICLE_CLASS = "formula_student"
+ROAD_CLASS_STREAM = 0x2C1A  # separates the road-class draw from the road seed's other uses
+RoadClass = str | None | tuple[tuple[str, float], ...]  # fixed class, flat, or ((class, probability), ...)
 
 
 class Driver(Protocol):
@@ -51,7 +59,8 @@ class ScenarioRun:
 @dataclass(frozen=True)
 class Scenario:
     """A manoeuvre: ``build(scenario, vehicle, rng) -> ScenarioRun``; ``params`` holds its own
-    settings (numbers, or (low, high) ranges drawn per run)."""
+    settings (numbers, or (low, high) ranges drawn per run); ``road_class`` a class, None or a
+    distribution over classes (module docstring)."""
 
     name: str
     group: str
@@ -59,7 +68,7 @@ class Scenario:
     vehicles: str | tuple[str, ...]
     duration_s: float
     speed_band_m_per_s: tuple[float, float]
-    road_class: str | None
+    road_class: RoadClass
     mu: float
     build: Callable[[Scenario, Vehicle, np.random.Generator], ScenarioRun] = field(repr=False, compare=False)
     events: tuple[str, ...] = ()  # kinds of road events the manoeuvre places
@@ -75,6 +84,7 @@ class Scenario:
         lo, hi = self.speed_band_m_per_s
         if not 0.0 <= lo <= hi:
             raise ValueError(f"speed_band_m_per_s: needs 0 <= low <= high, got {self.speed_band_m_per_s!r}")
+        check_road_class(self.road_class)
 
     def meant_for(self, vehicle: Vehicle) -> bool:
         if isinstance(self.vehicles, tuple):
@@ -103,7 +113,7 @@ class Scenario:
         return {"name": self.name, "group": self.group, "description": self.description,
                 "vehicles": self.vehicles if isinstance(self.vehicles, str) else list(self.vehicles),
                 "duration_s": self.duration_s, "speed_band_m_per_s": list(self.speed_band_m_per_s),
-                "road_class": self.road_class, "mu": self.mu, "events": list(self.events),
+                "road_class": dict(self.road_class) if isinstance(self.road_class, tuple) else self.road_class, "mu": self.mu, "events": list(self.events),
                 "params": {k: list(v) if isinstance(v, tuple) else v for k, v in self.params.items()}}
 
 
@@ -145,18 +155,38 @@ def draw(rng: np.random.Generator, value: Any) -> Any:
 # --- helpers shared by the manoeuvre builders -------------------------------------------------
 
 
-def road_for(bounds_m: tuple[float, float, float, float], iso_class: str | None, seed: int, mu: float,
+def check_road_class(road_class: RoadClass) -> None:
+    """A class of ISO 8608, None, or ((class, probability), ...) with distinct classes and probabilities summing to 1."""
+    pairs = road_class if isinstance(road_class, tuple) else ((road_class, 1.0),) if road_class is not None else ()
+    classes = [c for c, _ in pairs]
+    if any(c not in ISO_GD_N0_M3 for c in classes) or len(set(classes)) != len(classes):
+        raise ValueError(f"road_class: needs distinct classes of {', '.join(ISO_GD_N0_M3)}, got {road_class!r}")
+    probs = np.array([p for _, p in pairs], dtype=float)
+    if isinstance(road_class, tuple) and (not road_class or (probs < 0).any() or abs(probs.sum() - 1.0) > 1e-9):
+        raise ValueError(f"road_class: probabilities must be >= 0 and sum to 1, got {road_class!r}")
+
+
+def road_class_of(road_class: RoadClass, seed: int) -> str | None:
+    """The ISO class of the road with ``seed``: drawn from a distribution with ``default_rng([ROAD_CLASS_STREAM, seed])``."""
+    if not isinstance(road_class, tuple):
+        return road_class
+    classes, probs = zip(*road_class, strict=True)
+    return str(np.random.default_rng([ROAD_CLASS_STREAM, int(seed)]).choice(classes, p=probs))
+
+
+def road_for(bounds_m: tuple[float, float, float, float], iso_class: RoadClass, seed: int, mu: float,
              dx_m: float = 0.05, events: tuple[RoadEvent, ...] = (), elevation: tuple[tuple[float, float], ...] = (),
              margin_m: float = 30.0, side_margin_m: float = 10.0, max_length_m: float = 819.2,
              max_width_m: float = 51.2) -> RoadSpec:
     """A road whose random grid covers ``bounds_m`` = (x_min, x_max, y_min, y_max) plus margins,
     up to ``max_length_m`` x ``max_width_m`` (beyond that the periodic surface repeats). Grid sides
-    are whole multiples of 128 cells, at least 102.4 m long (the ISO band starts at 0.01 c/m)."""
+    are whole multiples of 128 cells, at least 102.4 m long (the ISO band starts at 0.01 c/m).
+    A class distribution is drawn from ``seed`` (:func:`road_class_of`)."""
     x0, x1, y0, y1 = bounds_m
     block = 128 * dx_m
     length = min(max(np.ceil((x1 - x0 + 2.0 * margin_m) / block) * block, np.ceil(102.4 / block) * block), max_length_m)
     width = min(np.ceil((y1 - y0 + 2.0 * side_margin_m) / block) * block, max_width_m)
-    return RoadSpec(iso_class=iso_class, length_m=float(length), width_m=float(width), dx_m=dx_m, seed=seed, mu=mu,
+    return RoadSpec(iso_class=road_class_of(iso_class, seed), length_m=float(length), width_m=float(width), dx_m=dx_m, seed=seed, mu=mu,
                     events=tuple(events), elevation=tuple(elevation), x_origin_m=float(x0 - margin_m),
                     y_origin_m=float(0.5 * (y0 + y1) - 0.5 * width))
 

@@ -29,7 +29,7 @@ from scenarios.courses import (
 )
 from scenarios.driver import understeer_gradient_rad_per_m_per_s2
 from scenarios.emergency import steering_angle_at_lateral_acceleration
-from scenarios.registry import Scenario, get, groups, names, register
+from scenarios.registry import Scenario, check_road_class, get, groups, names, register, road_class_of
 from scenarios.runner import simulate
 from suspension_sim.rawrun import RawRun
 from suspension_sim.simulator import T_CY, T_FZ, TIRE_COLUMNS
@@ -104,6 +104,27 @@ def test_registry_errors_name_the_valid_values():
         get("skidpad_figure8").realise(ROAD[0], 0)
     with pytest.raises(ValueError, match="sensor_names: unknown nope"):
         simulate(ROAD[0], "urban", 0, duration_s=0.02, sensor_names=["nope"])
+
+
+def test_emergency_road_classes_are_drawn_per_seed_from_their_distribution():
+    """Every emergency manoeuvre draws a class per road seed: frequencies match, same seed same class for every vehicle."""
+    seeds = np.arange(4000)
+    for name in names("emergency"):
+        dist = get(name).road_class
+        assert isinstance(dist, tuple) and len(dist) >= 2, name
+        drawn = [road_class_of(dist, int(s)) for s in seeds]
+        for cls, p in dist:
+            assert abs(drawn.count(cls) / len(seeds) - p) < 4.0 * math.sqrt(p * (1 - p) / len(seeds)) + 1e-3, (name, cls)
+    shoulder = dict(get("distracted_driving").road_class)
+    assert shoulder.get("C", 0) + shoulder.get("D", 0) >= 0.5  # the lane departure is onto a rough shoulder
+    sc = get("distracted_driving")
+    roads = {(v.name, s): sc.realise(v, s).road for v in ROAD[:2] for s in range(6)}
+    assert len({roads[ROAD[0].name, s].iso_class for s in range(6)}) > 1
+    for s in range(6):
+        assert roads[ROAD[0].name, s] == roads[ROAD[1].name, s]
+    for bad in ((("A", 0.5), ("B", 0.4)), (("A", 0.5), ("A", 0.5)), "Z", (("Q", 1.0),)):
+        with pytest.raises(ValueError, match=r"^road_class: "):
+            check_road_class(bad)
 
 
 def test_vehicle_sets_split_the_family():
