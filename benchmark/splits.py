@@ -1,8 +1,12 @@
 """Train/validation/test splits by whole runs (never by time inside a run).
 
-* ``runs``: held-out seeds. A run's seed fixes its road realisation and the scenario's random
-  parameters, so the validation and test runs drive roads no training run has seen, with the
-  same vehicles.
+* ``runs``: whole runs, stratified by (vehicle, scenario): every stratum has runs in train,
+  validation and test (a stratum with fewer than 3 runs is an error). Inside a stratum the runs
+  are ordered by one permutation of all the seeds, shared by every stratum, and the first
+  ``round(test_fraction n)`` (at least 1) go to test, the next ``round(val_fraction n)`` (at
+  least 1) to validation, the rest to training. A seed fixes the road realisation and the
+  scenario's random parameters, so on a full grid (every stratum has every seed) this holds out
+  whole seeds: the validation and test runs drive roads no training run has seen.
 * ``unseen-vehicle``: held-out vehicles. Every run of a test vehicle is in the test split and no
   test vehicle appears in training or validation; validation takes the training vehicles' runs
   with the validation seeds.
@@ -71,11 +75,10 @@ def make_split(runs: pd.DataFrame, kind: str, config: SplitConfig) -> Split:
     seeds = sorted(int(s) for s in runs["seed"].unique())
     vehicles = sorted(str(v) for v in runs["vehicle"].unique())
     if kind == "runs":
-        if len(seeds) < 2:
-            raise SplitError(f"split 'runs' needs runs of at least 2 seeds; the dataset has seed {seeds}")
-        test_seeds, val_seeds = _held_out(seeds, config, rng)
+        part = _stratified(runs, config, rng)
+        test_seeds = tuple(sorted({int(k) for k in runs["seed"][part == "test"]}))
+        val_seeds = tuple(sorted({int(k) for k in runs["seed"][part == "val"]}))
         test_vehicles: tuple[str, ...] = ()
-        part = np.where(runs["seed"].isin(test_seeds), "test", np.where(runs["seed"].isin(val_seeds), "val", "train"))
     else:
         if len(vehicles) < 2:
             raise SplitError(f"split 'unseen-vehicle' needs at least 2 vehicles; the dataset has {vehicles}")
@@ -89,6 +92,25 @@ def make_split(runs: pd.DataFrame, kind: str, config: SplitConfig) -> Split:
     if not members["train"] or not members["test"]:
         raise SplitError(f"split '{kind}' left the train or test part empty ({len(ids)} runs)")
     return Split(kind, members["train"], members["val"], members["test"], tuple(val_seeds), tuple(test_seeds), test_vehicles)
+
+
+def _stratified(runs: pd.DataFrame, config: SplitConfig, rng: np.random.Generator) -> np.ndarray:
+    """The part of every run of the ``runs`` split (module docstring)."""
+    seeds = sorted(int(k) for k in runs["seed"].unique())
+    rank = {seed: i for i, seed in enumerate(seeds[i] for i in rng.permutation(len(seeds)))}
+    part = np.full(len(runs), "train", dtype=object)
+    scenario = runs["scenario"] if "scenario" in runs.columns else pd.Series("", index=runs.index)
+    for (vehicle, name), rows in runs.groupby([runs["vehicle"].astype(str), scenario.astype(str)], sort=True).indices.items():
+        n = len(rows)
+        if n < len(PARTS):
+            raise SplitError(f"split 'runs': stratum (vehicle {vehicle}, scenario {name}) has {n} run(s), fewer than the "
+                             f"{len(PARTS)} parts (train, val, test); generate more seeds")
+        n_test = min(n - 2, max(1, round(config.test_fraction * n)))
+        n_val = min(n - 1 - n_test, max(1, round(config.val_fraction * n)))
+        order = rows[np.argsort([rank[int(k)] for k in runs["seed"].to_numpy()[rows]], kind="stable")]
+        part[order[:n_test]] = "test"
+        part[order[n_test:n_test + n_val]] = "val"
+    return part.astype(str)
 
 
 def _held_out(seeds: Sequence[int], config: SplitConfig, rng: np.random.Generator) -> tuple[tuple[int, ...], tuple[int, ...]]:

@@ -11,7 +11,7 @@ open-loop steering tests.
   amplitude 6.5 times the steering-wheel angle that gives 0.3 g in a slowly increasing steer at
   80 km/h (13.5 deg/s ramp; linear fit over 0.1-0.375 g, as NHTSA does).
 
-Road classes (ISO 8608), drawn per road seed (:func:`scenarios.registry.road_class_of`):
+Road classes (ISO 8608), drawn per road seed (:meth:`scenarios.registry.Scenario.road_class_of`):
 
 * :data:`PUBLIC_ROAD` (A 25 %, B 45 %, C 30 %) for the avoidance manoeuvres that happen in
   traffic, ``double_lane_change`` and ``emergency_braking``: motorway to worn secondary road.
@@ -88,7 +88,7 @@ def _double_lane_change(sc: Scenario, vehicle: Vehicle, rng: np.random.Generator
     coast = float(path.lateral_error_and_heading(gates[0].x_start_m, 0.0)[2])
     driver = PathDriver(vehicle, path, np.full(path.s_m.shape, speed), params, coast_from_s_m=coast)
     x, y, yaw = _lead_in_start(vehicle, path, p["start_s_m"])
-    road = road_for(path.bounds_m(), sc.road_class, seed, sc.mu)
+    road = road_for(path.bounds_m(), sc.road_class_of(seed), seed, sc.mu)
     return ScenarioRun(road, x, y, yaw, speed, driver, sc.duration_s,
                        {"entry_speed_m_per_s": speed, "left_first": left, "cone_margin_m": margin,
                         "planned_lateral_acceleration_g": speed**2 * k_max / GRAVITY_M_PER_S2, "road_seed": seed,
@@ -118,7 +118,7 @@ def _emergency_braking(sc: Scenario, vehicle: Vehicle, rng: np.random.Generator)
     path = _straight(length)
     driver = BrakingDriver(vehicle, path, np.full(path.s_m.shape, speed), params, brake_at)
     x, y, yaw = _lead_in_start(vehicle, path, 5.0)
-    road = road_for(path.bounds_m(), sc.road_class, seed, sc.mu, dx_m=0.1)
+    road = road_for(path.bounds_m(), sc.road_class_of(seed), seed, sc.mu, dx_m=0.1)
     return ScenarioRun(road, x, y, yaw, speed, driver, sc.duration_s,
                        {"entry_speed_m_per_s": speed, "brake_at_s": brake_at, "road_seed": seed, "driver": params.to_dict(),
                         "target_slip": driver.limiter.target_slip, "release_slip": driver.limiter.release_slip})
@@ -164,7 +164,7 @@ def _distracted_driving(sc: Scenario, vehicle: Vehicle, rng: np.random.Generator
         events.append(RoadEvent(kind="pothole", x_m=float(xh), y_m=float(yh), length_m=float(lh), width_m=float(lh),
                                 depth_m=float(dh)))
     x, y, yaw = _lead_in_start(vehicle, path, 5.0)
-    road = road_for((0.0, length, -8.0, 8.0), sc.road_class, seed, sc.mu, dx_m=0.1, events=tuple(events))
+    road = road_for((0.0, length, -8.0, 8.0), sc.road_class_of(seed), seed, sc.mu, dx_m=0.1, events=tuple(events))
     return ScenarioRun(road, x, y, yaw, speed, driver, sc.duration_s,
                        {"entry_speed_m_per_s": speed, "distract_at_s": distract_at, "drift_radius_m": drift_radius,
                         "drift_steering_wheel_angle_rad": drift, "notice_lateral_offset_m": notice,
@@ -240,7 +240,7 @@ def _open_loop(sc: Scenario, vehicle: Vehicle, rng: np.random.Generator, program
     driver = OpenLoopDriver(vehicle, path, np.full(path.s_m.shape, speed), params, program, start)
     x, y, yaw = _lead_in_start(vehicle, path, 5.0)
     reach = speed * (sc.duration_s - start)
-    road = road_for((0.0, speed * start + reach, -reach, reach), sc.road_class, seed, sc.mu, max_width_m=25.6,
+    road = road_for((0.0, speed * start + reach, -reach, reach), sc.road_class_of(seed), seed, sc.mu, max_width_m=25.6,
                     max_length_m=409.6)
     return ScenarioRun(road, x, y, yaw, speed, driver, sc.duration_s,
                        {"entry_speed_m_per_s": speed, "direction": direction, "steer_at_s": start,

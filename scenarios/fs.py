@@ -33,7 +33,7 @@ def _skidpad(sc: Scenario, vehicle: Vehicle, rng: np.random.Generator) -> Scenar
     params = RACE_DRIVER.sample(rng, 0.1)
     driver = PathDriver(vehicle, path, np.full(path.s_m.shape, speed), params)
     x, y, yaw = front_axle_pose(vehicle, float(path.x_m[0]), float(path.y_m[0]), 0.0)
-    road = road_for(path.bounds_m(), sc.road_class, seed, sc.mu, margin_m=15.0)
+    road = road_for(path.bounds_m(), sc.road_class_of(seed), seed, sc.mu, margin_m=15.0)
     return ScenarioRun(road, x, y, yaw, speed, driver, sc.duration_s,
                        {"target_lateral_acceleration_m_per_s2": a_y, "radius_m": radius, "speed_m_per_s": speed,
                         "laps_s_m": {k: list(v) for k, v in laps.items()}, "road_seed": seed, "driver": params.to_dict()})
@@ -57,7 +57,7 @@ def _ellipse(sc: Scenario, vehicle: Vehicle, rng: np.random.Generator) -> Scenar
     params = RACE_DRIVER.sample(rng, 0.1)
     driver = PathDriver(vehicle, path, profile, params)
     x, y, yaw = front_axle_pose(vehicle, float(path.x_m[0]), float(path.y_m[0]), float(path.heading_rad[0]))
-    road = road_for(path.bounds_m(), sc.road_class, seed, sc.mu, margin_m=15.0)
+    road = road_for(path.bounds_m(), sc.road_class_of(seed), seed, sc.mu, margin_m=15.0)
     lap_time = float(np.sum(np.diff(path.s_m) / np.maximum(profile[1:], 1.0))) / int(p["laps"])
     return ScenarioRun(road, x, y, yaw, start, driver, sc.duration_s,
                        {"lateral_limit_share": share, "lateral_limit_m_per_s2": a_lat, "start_speed_m_per_s": start,

@@ -88,7 +88,7 @@ def _urban(sc: Scenario, vehicle: Vehicle, rng: np.random.Generator) -> Scenario
         cap[(path.s_m > s_b - 12.0) & (path.s_m < s_b + length + 3.0)] = p["bump_speed_m_per_s"]
         bumps.append({"s_m": s_b, "length_m": length, "height_m": height})
     a_lat = _comfort_lateral(vehicle, draw(rng, p["lateral_acceleration_m_per_s2"]))
-    road = road_for(path.bounds_m(), sc.road_class, seed, sc.mu, events=tuple(events), side_margin_m=15.0,
+    road = road_for(path.bounds_m(), sc.road_class_of(seed), seed, sc.mu, events=tuple(events), side_margin_m=15.0,
                     max_length_m=204.8)
     return _run(sc, vehicle, rng, path, cap, a_lat, 1.5, 2.5, cruise, road, stops, cruise_speed_m_per_s=cruise,
                 turn_radius_m=radius, turns=turns, stop_lines=[{"s_m": s.s_m, "dwell_s": s.dwell_s} for s in stops],
@@ -121,7 +121,7 @@ def _rural(sc: Scenario, vehicle: Vehicle, rng: np.random.Generator) -> Scenario
         side = -side
     path = RoadPath.from_segments(segs)
     a_lat = _comfort_lateral(vehicle, draw(rng, p["lateral_acceleration_m_per_s2"]))
-    road = road_for(path.bounds_m(), sc.road_class, seed, sc.mu, dx_m=0.1, max_length_m=409.6)
+    road = road_for(path.bounds_m(), sc.road_class_of(seed), seed, sc.mu, dx_m=0.1, max_length_m=409.6)
     return _run(sc, vehicle, rng, path, cruise, a_lat, 1.5, 2.5, cruise, road, cruise_speed_m_per_s=cruise)
 
 
@@ -158,7 +158,7 @@ def _highway(sc: Scenario, vehicle: Vehicle, rng: np.random.Generator) -> Scenar
         s0 += length
     path = base.offset(lane_change_offsets(base.s_m, tuple(changes)))
     a_lat = _comfort_lateral(vehicle, draw(rng, p["lateral_acceleration_m_per_s2"]))
-    road = road_for(path.bounds_m(), sc.road_class, seed, sc.mu, dx_m=0.1, max_length_m=409.6, max_width_m=25.6)
+    road = road_for(path.bounds_m(), sc.road_class_of(seed), seed, sc.mu, dx_m=0.1, max_length_m=409.6, max_width_m=25.6)
     return _run(sc, vehicle, rng, path, cruise, a_lat, 1.0, 2.0, cruise, road, cruise_speed_m_per_s=cruise,
                 lane_changes=[{"s_start_m": a, "s_end_m": b, "dy_m": d} for a, b, d in changes])
 
@@ -207,7 +207,7 @@ def _hilly(sc: Scenario, vehicle: Vehicle, rng: np.random.Generator) -> Scenario
     zd = top - np.concatenate([[0.0], np.cumsum(np.diff(xd) * down * rng.uniform(0.6, 1.4, n_climb - 1))])
     elevation = tuple((float(x), float(z)) for x, z in zip(np.concatenate([[x0 - 30.0], xs, xd]), np.concatenate([[0.0], zs, zd])))
     a_lat = _comfort_lateral(vehicle, draw(rng, p["lateral_acceleration_m_per_s2"]))
-    road = road_for(path.bounds_m(), sc.road_class, seed, sc.mu, dx_m=0.1, elevation=elevation, side_margin_m=15.0,
+    road = road_for(path.bounds_m(), sc.road_class_of(seed), seed, sc.mu, dx_m=0.1, elevation=elevation, side_margin_m=15.0,
                     max_length_m=409.6)
     return _run(sc, vehicle, rng, path, cruise, a_lat, 1.5, 2.5, cruise, road, cruise_speed_m_per_s=cruise,
                 hairpin_radius_m=r_hair, grade_up=up, grade_down=down, elevation_xz_m=[list(e) for e in elevation])
@@ -244,7 +244,7 @@ def _rough_road(sc: Scenario, vehicle: Vehicle, rng: np.random.Generator) -> Sce
         events.append(RoadEvent(kind="pothole", x_m=float(x - d * math.sin(h)), y_m=float(y + d * math.cos(h)),
                                 length_m=float(size), width_m=float(size), depth_m=float(depth)))
     a_lat = _comfort_lateral(vehicle, 2.5)
-    road = road_for(path.bounds_m(), sc.road_class, seed, sc.mu, events=tuple(events), max_length_m=307.2,
+    road = road_for(path.bounds_m(), sc.road_class_of(seed), seed, sc.mu, events=tuple(events), max_length_m=307.2,
                     max_width_m=25.6)
     return _run(sc, vehicle, rng, path, cruise, a_lat, 1.0, 2.0, cruise, road, cruise_speed_m_per_s=cruise,
                 potholes=[{"x_m": e.x_m, "y_m": e.y_m, "size_m": e.length_m, "depth_m": e.depth_m} for e in events])

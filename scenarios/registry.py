@@ -9,9 +9,9 @@ gives the same road to every vehicle.
 
 Road class: a fixed ISO 8608 class (or None: flat), or a distribution over classes, ((class,
 probability), ...), from which each road draws its class with a generator seeded by
-(:data:`ROAD_CLASS_STREAM`, road seed) (:func:`road_class_of`): reproducible from the seed,
-shared by every vehicle of that seed like the rest of the road, and without shifting the
-manoeuvre's other draws.
+(:data:`ROAD_CLASS_STREAM`, scenario name, road seed) (:meth:`Scenario.road_class_of`):
+reproducible from the seed, shared by every vehicle of that seed like the rest of the road,
+independent across manoeuvres, and without shifting the manoeuvre's other draws.
 
 Vehicle sets: ``"road"`` is every vehicle of the family that is not a Formula Student car,
 ``"fs"`` every one that is (``vehicle_class == "formula_student"``); an explicit tuple names them.
@@ -27,6 +27,7 @@ import numpy as np
 
 from scenarios.driver import VehicleState
 from suspension_sim.road import ISO_GD_N0_M3, RoadEvent, RoadSpec
+from suspension_sim.seeding import name_key
 from suspension_sim.simulator import Controls
 from suspension_sim.vehicle import Vehicle, load_vehicle, vehicle_names
 
@@ -108,6 +109,14 @@ class Scenario:
         duration = run.duration_s if duration_s is None else float(duration_s)
         return replace(run, duration_s=duration, params={**run.params, "duration_s": duration})
 
+    def road_class_of(self, road_seed: int) -> str | None:
+        """The ISO class of the road with ``road_seed``: fixed, or drawn from the distribution (module docstring)."""
+        if not isinstance(self.road_class, tuple):
+            return self.road_class
+        classes, probs = zip(*self.road_class, strict=True)
+        rng = np.random.default_rng([ROAD_CLASS_STREAM, name_key(self.name), int(road_seed)])
+        return str(rng.choice(classes, p=probs))
+
     def to_dict(self) -> dict[str, Any]:
         """JSON-able description (for ``suspension-sim scenarios`` and dataset metadata)."""
         return {"name": self.name, "group": self.group, "description": self.description,
@@ -166,27 +175,18 @@ def check_road_class(road_class: RoadClass) -> None:
         raise ValueError(f"road_class: probabilities must be >= 0 and sum to 1, got {road_class!r}")
 
 
-def road_class_of(road_class: RoadClass, seed: int) -> str | None:
-    """The ISO class of the road with ``seed``: drawn from a distribution with ``default_rng([ROAD_CLASS_STREAM, seed])``."""
-    if not isinstance(road_class, tuple):
-        return road_class
-    classes, probs = zip(*road_class, strict=True)
-    return str(np.random.default_rng([ROAD_CLASS_STREAM, int(seed)]).choice(classes, p=probs))
-
-
-def road_for(bounds_m: tuple[float, float, float, float], iso_class: RoadClass, seed: int, mu: float,
+def road_for(bounds_m: tuple[float, float, float, float], iso_class: str | None, seed: int, mu: float,
              dx_m: float = 0.05, events: tuple[RoadEvent, ...] = (), elevation: tuple[tuple[float, float], ...] = (),
              margin_m: float = 30.0, side_margin_m: float = 10.0, max_length_m: float = 819.2,
              max_width_m: float = 51.2) -> RoadSpec:
     """A road whose random grid covers ``bounds_m`` = (x_min, x_max, y_min, y_max) plus margins,
     up to ``max_length_m`` x ``max_width_m`` (beyond that the periodic surface repeats). Grid sides
-    are whole multiples of 128 cells, at least 102.4 m long (the ISO band starts at 0.01 c/m).
-    A class distribution is drawn from ``seed`` (:func:`road_class_of`)."""
+    are whole multiples of 128 cells, at least 102.4 m long (the ISO band starts at 0.01 c/m)."""
     x0, x1, y0, y1 = bounds_m
     block = 128 * dx_m
     length = min(max(np.ceil((x1 - x0 + 2.0 * margin_m) / block) * block, np.ceil(102.4 / block) * block), max_length_m)
     width = min(np.ceil((y1 - y0 + 2.0 * side_margin_m) / block) * block, max_width_m)
-    return RoadSpec(iso_class=road_class_of(iso_class, seed), length_m=float(length), width_m=float(width), dx_m=dx_m, seed=seed, mu=mu,
+    return RoadSpec(iso_class=iso_class, length_m=float(length), width_m=float(width), dx_m=dx_m, seed=seed, mu=mu,
                     events=tuple(events), elevation=tuple(elevation), x_origin_m=float(x0 - margin_m),
                     y_origin_m=float(0.5 * (y0 + y1) - 0.5 * width))
 

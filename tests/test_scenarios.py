@@ -29,7 +29,7 @@ from scenarios.courses import (
 )
 from scenarios.driver import understeer_gradient_rad_per_m_per_s2
 from scenarios.emergency import steering_angle_at_lateral_acceleration
-from scenarios.registry import Scenario, check_road_class, get, groups, names, register, road_class_of
+from scenarios.registry import Scenario, check_road_class, get, groups, names, register, road_seed
 from scenarios.runner import simulate
 from suspension_sim.rawrun import RawRun
 from suspension_sim.simulator import T_CY, T_FZ, TIRE_COLUMNS
@@ -112,7 +112,7 @@ def test_emergency_road_classes_are_drawn_per_seed_from_their_distribution():
     for name in names("emergency"):
         dist = get(name).road_class
         assert isinstance(dist, tuple) and len(dist) >= 2, name
-        drawn = [road_class_of(dist, int(s)) for s in seeds]
+        drawn = [get(name).road_class_of(int(s)) for s in seeds]
         for cls, p in dist:
             assert abs(drawn.count(cls) / len(seeds) - p) < 4.0 * math.sqrt(p * (1 - p) / len(seeds)) + 1e-3, (name, cls)
     shoulder = dict(get("distracted_driving").road_class)
@@ -293,7 +293,9 @@ def test_realism_double_lane_change(vehicle):
 
 @pytest.mark.parametrize("vehicle", BRAKING_CARS, ids=lambda v: v.name)
 def test_realism_emergency_braking(vehicle):
-    raw = simulate(vehicle, "emergency_braking", seed=0)
+    sc = get("emergency_braking")  # the >= 7 m/s^2 below is for a smooth road: the first seed with a class A one
+    seed = next(s for s in range(100) if sc.road_class_of(road_seed(np.random.default_rng(s))) == "A")
+    raw = simulate(vehicle, sc.name, seed=seed)
     assert not raw.rolled_over and sum(raw.warnings.values()) == 0
     speed = np.linalg.norm(raw.chassis_vel[:, :2], axis=1)
     i0 = round(raw.params["brake_at_s"] / (raw.time_s[1] - raw.time_s[0]))

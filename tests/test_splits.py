@@ -28,6 +28,27 @@ def test_parts_are_disjoint_and_cover_the_runs(kind: str) -> None:
     assert split.train and split.test
 
 
+def test_runs_split_is_stratified_by_vehicle_and_scenario() -> None:
+    """Every (vehicle, scenario) has runs in every part, in the fractions asked; ragged strata too."""
+    runs = pd.concat([_runs(["city_car", "compact"], ["a", "b"], 9), _runs(["pickup"], ["a"], 4)], ignore_index=True)
+    runs = runs[~((runs.vehicle == "compact") & (runs.scenario == "b") & runs.seed.isin([0, 1, 2, 3]))]  # 5 of its 9 seeds
+    split = make_split(runs, "runs", SplitConfig(seed=2, test_fraction=1 / 3, val_fraction=1 / 3))
+    part = {r: p for p in ("train", "val", "test") for r in split.part(p)}
+    assert set(part) == set(runs.run_id) and len(part) == len(runs)
+    for (vehicle, scenario), g in runs.groupby(["vehicle", "scenario"]):
+        counts = pd.Series([part[r] for r in g.run_id]).value_counts()
+        assert set(counts.index) == {"train", "val", "test"}, (vehicle, scenario)
+        if len(g) == 9:
+            assert counts.to_dict() == {"train": 3, "val": 3, "test": 3}
+    full = runs[runs.vehicle != "pickup"]
+    full = full[~((full.vehicle == "compact") & (full.scenario == "b"))]
+    by_id = full.set_index("run_id")
+    for p in ("val", "test"):  # on the full grid whole seeds are held out: one road per seed, never in training
+        held = {int(by_id.loc[r, "seed"]) for r in split.part(p) if r in by_id.index}
+        assert not held & {int(by_id.loc[r, "seed"]) for r in split.train if r in by_id.index}
+    assert make_split(runs, "runs", SplitConfig(seed=2, test_fraction=1 / 3, val_fraction=1 / 3)) == split
+
+
 def test_runs_split_holds_out_seeds_of_the_same_vehicles() -> None:
     split = make_split(RUNS, "runs", SplitConfig(seed=0, test_fraction=0.2, val_fraction=0.2))
     by_id = RUNS.set_index("run_id")
@@ -58,7 +79,7 @@ def test_named_test_vehicles_and_reproducibility() -> None:
 def test_impossible_splits_fail_with_one_line() -> None:
     with pytest.raises(SplitError, match="at least 2 vehicles"):
         make_split(_runs(["fs_car"], ["a"], 3), "unseen-vehicle", SplitConfig())
-    with pytest.raises(SplitError, match="at least 2 seeds"):
-        make_split(_runs(["a", "b"], ["a"], 1), "runs", SplitConfig())
+    with pytest.raises(SplitError, match=r"^split 'runs': stratum \(vehicle b, scenario x\) has 2 run\(s\), fewer than the 3 parts"):
+        make_split(pd.concat([_runs(["a"], ["x"], 3), _runs(["b"], ["x"], 2)]), "runs", SplitConfig())
     with pytest.raises(SplitError, match="valid: runs, unseen-vehicle"):
         check_kind("by-time")
