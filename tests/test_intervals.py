@@ -17,14 +17,18 @@ def _stats(errors: np.ndarray) -> RunStats:
 
 
 def test_rmse_interval_over_runs_matches_the_analytic_interval() -> None:
-    """iid N(0, s^2) errors, 60 runs of 50 samples: RMSE ~ s with sd s / sqrt(2 N) (delta method on the mean square)."""
+    """iid N(0, s^2) errors, 60 runs of 50 samples: the RMSE is sqrt of the mean of the per-run mean squares, so
+    its normal interval is +- z sd(per-run mean square) / (sqrt(R) 2 RMSE) (delta method), ~ s / sqrt(2 N)."""
     sigma, runs, samples = 40.0, 60, 50
-    errors = np.random.default_rng(1).normal(0.0, sigma, (1, runs, samples))
-    cell = cell_interval(_stats(errors), "rmse", resamples=4000)
-    analytic = 2 * Z * sigma / np.sqrt(2 * runs * samples)
-    assert cell.value == pytest.approx(np.sqrt(np.mean(errors**2)))
-    assert (cell.high - cell.low) == pytest.approx(analytic, rel=0.10)
-    assert cell.low < cell.value < cell.high
+    for seed in range(3):
+        errors = np.random.default_rng(seed).normal(0.0, sigma, (1, runs, samples))
+        cell = cell_interval(_stats(errors), "rmse", resamples=4000)
+        ms = np.mean(errors[0] ** 2, axis=-1)
+        analytic = 2 * Z * ms.std(ddof=1) / np.sqrt(runs) / (2 * np.sqrt(ms.mean()))
+        assert cell.value == pytest.approx(np.sqrt(np.mean(errors**2)))
+        assert (cell.high - cell.low) == pytest.approx(analytic, rel=0.10)
+        assert (cell.high - cell.low) == pytest.approx(2 * Z * sigma / np.sqrt(2 * runs * samples), rel=0.25)
+        assert cell.low < cell.value < cell.high
 
 
 def test_seed_spread_enters_the_interval() -> None:
