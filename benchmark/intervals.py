@@ -148,14 +148,39 @@ def compare(stats: Mapping[str, RunStats], statistic: str, level: float = LEVEL,
     return Comparison(best, runner_up, _percentile(values[runner_up] - values[best], diff, level))
 
 
-def run_stats(errors: np.ndarray, runs: np.ndarray, order: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(sse, count, max_abs) per run of ``order`` from errors (samples, wheels) and each sample's run id."""
-    err = np.asarray(errors, float).reshape(len(runs), -1)
-    index = {r: i for i, r in enumerate(order)}
-    idx = np.array([index[r] for r in runs])
-    n = len(order)
-    sse = np.bincount(idx, weights=(err**2).sum(axis=1), minlength=n)
-    count = np.bincount(idx, minlength=n) * err.shape[1]
-    max_abs = np.full(n, -np.inf)
-    np.maximum.at(max_abs, idx, np.abs(err).max(axis=1))
-    return sse, count.astype(float), max_abs
+@dataclass(frozen=True)
+class PairRuns:
+    """One (estimator, training seed) pair's errors summed per test run (rows) and wheel (columns)."""
+
+    run_ids: np.ndarray  # (runs,) in the order of the test frames
+    sse: np.ndarray  # (runs, wheels) sum of squared errors (N^2)
+    samples: np.ndarray  # (runs,) samples of the run
+    max_abs: np.ndarray  # (runs, wheels) largest absolute error (N)
+
+    @classmethod
+    def from_errors(cls, errors: np.ndarray, run_ids: np.ndarray) -> PairRuns:
+        """From the errors (samples, wheels) and each sample's run id (runs in order of first appearance)."""
+        err = np.asarray(errors, float)
+        order, first, idx = np.unique(np.asarray(run_ids).astype(str), return_index=True, return_inverse=True)
+        rank = np.argsort(np.argsort(first))  # unique() sorts by name; keep the frames' order
+        idx = rank[idx]
+        n = len(order)
+        sse = np.stack([np.bincount(idx, weights=err[:, j] ** 2, minlength=n) for j in range(err.shape[1])], axis=1)
+        max_abs = np.full((n, err.shape[1]), -np.inf)
+        np.maximum.at(max_abs, idx, np.abs(err))
+        return cls(order[np.argsort(first)], sse, np.bincount(idx, minlength=n).astype(float), max_abs)
+
+    def stats(self, rows: np.ndarray | slice = slice(None), wheel: int | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(sse, count, max_abs) per selected run, for one wheel or the wheels pooled."""
+        sse, mx, n = self.sse[rows], self.max_abs[rows], self.samples[rows]
+        if wheel is None:
+            return sse.sum(axis=1), n * sse.shape[1], mx.max(axis=1)
+        return sse[:, wheel], n.copy(), mx[:, wheel]
+
+
+def stack(pairs: list[PairRuns], rows: np.ndarray | slice = slice(None), wheel: int | None = None) -> RunStats:
+    """The :class:`RunStats` of one estimator over its seeds (every pair holds the same test runs)."""
+    if any(not np.array_equal(p.run_ids, pairs[0].run_ids) for p in pairs):
+        raise ValueError("bootstrap: the pairs of one estimator hold different test runs")
+    parts = [p.stats(rows, wheel) for p in pairs]
+    return RunStats(*(np.stack([q[k] for q in parts]) for k in range(3)))

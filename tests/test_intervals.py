@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from benchmark.intervals import RunStats, cell_interval, compare, run_stats
+from benchmark.intervals import PairRuns, RunStats, cell_interval, compare, stack
 
 Z = stats.norm.ppf(0.975)
 
@@ -70,7 +70,13 @@ def test_paired_difference_excludes_zero_only_for_a_clearly_better_estimator() -
         compare({"a": better, "b": _stats(base[:, :10])}, "rmse")
 
 
-def test_run_stats_from_samples() -> None:
-    errors = np.array([[1.0, -2.0], [3.0, 0.0], [-4.0, 1.0]])
-    sse, count, max_abs = run_stats(errors, np.array(["r2", "r1", "r2"]), np.array(["r1", "r2"]))
-    assert sse.tolist() == [9.0, 22.0] and count.tolist() == [2.0, 4.0] and max_abs.tolist() == [3.0, 4.0]
+def test_pair_runs_from_samples() -> None:
+    errors = np.array([[1.0, -2.0], [3.0, 0.0], [-4.0, 1.0], [0.5, 0.5]])
+    pr = PairRuns.from_errors(errors, np.array(["r2", "r2", "r1", "r0"]))
+    assert pr.run_ids.tolist() == ["r2", "r1", "r0"]  # the frames' order
+    assert pr.sse.tolist() == [[10.0, 4.0], [16.0, 1.0], [0.25, 0.25]] and pr.samples.tolist() == [2.0, 1.0, 1.0]
+    sse, count, max_abs = pr.stats(np.array([True, True, False]))
+    assert sse.tolist() == [14.0, 17.0] and count.tolist() == [4.0, 2.0] and max_abs.tolist() == [3.0, 4.0]
+    st = stack([pr, pr], wheel=1)
+    assert st.sse.shape == (2, 3) and st.max_abs[0].tolist() == [2.0, 1.0, 0.5]
+    assert cell_interval(stack([pr]), "rmse").value == pytest.approx(np.sqrt(np.mean(errors**2)))
