@@ -204,11 +204,12 @@ def _execute_run(config: "RunConfig", as_json: bool) -> None:  # noqa: F821
         fail(str(exc))
     except RecordingFailed as exc:  # every output but the recording is written
         results, failure = exc.results, exc
-    for table in report.tables(results, context(config)):
+    summary = json.loads((config.out / "summary.json").read_text())
+    for table in report.tables(results, context(config), report.interval_index(summary.get("scenarios", [summary]))):
         console.print(report.to_rich(table))
     console.print(f"wrote {config.out / 'report.md'}", markup=False, highlight=False)
     if as_json:  # the summary as written (metrics, breakdowns, timing, dataset, plots)
-        typer.echo(json.dumps(json.loads((config.out / "summary.json").read_text()), indent=2))
+        typer.echo(json.dumps(summary, indent=2))
     if failure is not None:
         typer.echo(f"error: {failure}", err=True)
         raise typer.Exit(1)

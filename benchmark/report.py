@@ -1,7 +1,12 @@
 """Paper-style tables (Markdown and rich) and plots from a results table.
 
-Each table cell is a mean +- standard deviation over the training seeds (sample standard
-deviation, ddof = 1; a single seed shows the mean alone). In every error column the best row is
+Error cells (RMSE, MaxError: the main table, per wheel, per test vehicle, per manoeuvre) are the
+mean over training seeds with its 95 % interval, ``mean [low, high]``, from the two-level
+bootstrap over test runs and training seeds (:mod:`benchmark.intervals`, computed from the
+pairs' per-run sums by :func:`interval_summary`); the best row is bold only when the paired
+interval of its difference to the runner-up excludes zero, otherwise no row is marked. Cells
+without intervals (the uncertainty metrics, or a results table alone) are mean +- standard
+deviation over the training seeds (ddof = 1; a single seed shows the mean alone), the best row
 bold and the second best underlined, as in the paper's Table "Simulation results of force
 prediction error (N)".
 """
@@ -19,6 +24,7 @@ import pandas as pd
 from matplotlib.figure import Figure
 from rich.table import Table as RichTable
 
+from benchmark import intervals as iv
 from benchmark.results import ALL, Layout
 from datagen.schema import RUN_KEY, TIME_KEY
 from suspension_sim.fileio import atomic_write
@@ -30,14 +36,19 @@ DEFINITIONS = f"""\
 - **RMSE** (N): the square root of the mean squared error over all test samples and all four wheels
   (per wheel: that wheel's samples), computed per training seed.
 - **MaxError** (N): the largest absolute error over the same samples, per training seed.
-- Every cell is the mean ± standard deviation of the per-seed values over the training seeds
+- RMSE and MaxError cells: mean over the training seeds [95 % interval]: a bootstrap that resamples the
+  test runs and the training seeds together and recomputes the cell from per-run sums (RMSE) and
+  maxima (MaxError), percentile interval; a deterministic estimator shows the test-run spread alone.
+  **Bold** only where the paired (same resampled runs and seeds) interval of the best-vs-runner-up
+  difference excludes zero; no mark: the best two are not told apart by this test set.
+- The other cells are the mean ± standard deviation of the per-seed values over the training seeds
   (sample standard deviation, ddof = {DDOF}); a single seed shows its value alone.
 - **NLL**: mean Gaussian negative log-likelihood of the truth under N(mean, std²), nats per sample and wheel.
 - **CRPS** (N): mean continuous ranked probability score of that Gaussian (closed form).
 - **Cov p %**: fraction of truths inside the central p % interval mean ± z·std; **Width p %** (N): its mean width.
 - **NEES**: mean over samples of eᵀP⁻¹e with P = diag(std²) over the four wheels (EKF only); 4 when consistent.
 - Deterministic estimators have no uncertainty metrics: n/a.
-- Bold: best; underlined: second best (RMSE, MaxError, NLL, CRPS: lowest; coverage: closest to nominal)."""
+- Uncertainty columns: bold best, underlined second best (NLL, CRPS: lowest; coverage: closest to nominal)."""
 
 
 @dataclass(frozen=True)
@@ -84,7 +95,10 @@ ERROR_METRICS = ("rmse", "max_error")
 UNCERTAINTY_METRICS = ("nll", "crps", "coverage_90", "width_90", "coverage_95", "width_95", "nees")
 
 
-def _column(agg: pd.DataFrame, labels: Sequence[str], scenario: str, metric: str, vehicle: str, wheel: str) -> list[Cell]:
+def _column(agg: pd.DataFrame, labels: Sequence[str], scenario: str, metric: str, vehicle: str, wheel: str,
+            ivals: IntervalIndex | None = None) -> list[Cell]:
+    if ivals is not None and (scenario, metric, vehicle, wheel, ALL) in ivals.cells:
+        return _interval_column(ivals, labels, (scenario, metric, vehicle, wheel, ALL))
     sel = agg[(agg.scenario == scenario) & (agg.metric == metric) & (agg.vehicle == vehicle) & (agg.wheel == wheel)]
     by_label = {r.estimator: r for r in sel.itertuples()}
     means = {lab: by_label[lab].mean for lab in labels if lab in by_label}
@@ -100,28 +114,31 @@ def _column(agg: pd.DataFrame, labels: Sequence[str], scenario: str, metric: str
 
 
 def _table(agg: pd.DataFrame, ctx: Context, title: str, columns: Sequence[tuple[str, str, str, str, str]],
-           corner: str = "Method") -> Table:
+           corner: str = "Method", ivals: IntervalIndex | None = None) -> Table:
     """``columns``: (header, scenario, metric, vehicle, wheel) each."""
     labels = list(ctx.titles)
-    cols = [_column(agg, labels, s, m, v, w) for _, s, m, v, w in columns]
+    cols = [_column(agg, labels, s, m, v, w, ivals) for _, s, m, v, w in columns]
     rows = tuple((ctx.titles[lab], tuple(col[i] for col in cols)) for i, lab in enumerate(labels))
     return Table(title, corner, tuple(h for h, *_ in columns), rows)
 
 
-def tables(results: pd.DataFrame, ctx: Context) -> list[Table]:
-    """The main table, then per wheel, per test vehicle and uncertainty tables of every scenario."""
+def tables(results: pd.DataFrame, ctx: Context, ivals: IntervalIndex | None = None) -> list[Table]:
+    """The main table, then per wheel, per test vehicle, per manoeuvre (with ``ivals``) and uncertainty tables of every scenario;
+    error cells with intervals where ``ivals`` has them (:func:`interval_index`)."""
     agg = aggregate(results)
     multi = len(ctx.scenarios) > 1
     main = [(f"{t} {_HEADERS[m]}" if multi else _HEADERS[m], s, m, ALL, ALL)
             for s, t in ctx.scenarios.items() for m in ERROR_METRICS]
-    out = [_table(agg, ctx, ctx.heading, main)]
+    out = [_table(agg, ctx, ctx.heading, main, ivals=ivals)]
     for s, t in ctx.scenarios.items():
         suffix = f": {t}" if multi else ""
         for m in ERROR_METRICS:
-            out.append(_table(agg, ctx, f"{_HEADERS[m]} per wheel{suffix}", [(w, s, m, ALL, w) for w in CORNERS]))
+            out.append(_table(agg, ctx, f"{_HEADERS[m]} per wheel{suffix}", [(w, s, m, ALL, w) for w in CORNERS], ivals=ivals))
         vehicles = sorted(set(agg[(agg.scenario == s)].vehicle) - {ALL})
         if vehicles:
-            out.append(_table(agg, ctx, f"RMSE per test vehicle (N){suffix}", [(v, s, "rmse", v, ALL) for v in vehicles]))
+            out.append(_table(agg, ctx, f"RMSE per test vehicle (N){suffix}", [(v, s, "rmse", v, ALL) for v in vehicles], ivals=ivals))
+        if ivals is not None and ivals.manoeuvres.get(s):
+            out.append(_manoeuvre_table(ivals, ctx, s, f"RMSE per manoeuvre (N){suffix}"))
         unc = [(_HEADERS[m], s, m, ALL, ALL) for m in UNCERTAINTY_METRICS]
         out.append(_table(agg, ctx, f"Uncertainty (probabilistic estimators){suffix}", unc))
     return out
@@ -147,6 +164,104 @@ def to_rich(table: Table) -> RichTable:
         out.add_row(name, *(f"[bold]{c.text}[/]" if c.mark == "best" else f"[underline]{c.text}[/]" if c.mark == "second"
                             else c.text for c in cells))
     return out
+
+
+# ---------------------------------------------------------------------------------------------
+# Intervals of the error cells (benchmark.intervals) and the per-manoeuvre table
+# ---------------------------------------------------------------------------------------------
+
+ColumnKey = tuple[str, str, str, str, str]  # scenario, metric, vehicle, wheel, manoeuvre (ALL: not filtered)
+
+
+@dataclass(frozen=True)
+class IntervalIndex:
+    """The intervals of a summary (or several): per column the cell of every estimator label, and the best-vs-runner-up test."""
+
+    cells: dict[ColumnKey, dict[str, iv.Interval]]
+    comparisons: dict[ColumnKey, iv.Comparison]
+    manoeuvres: dict[str, list[str]]  # scenario -> its test manoeuvres, in column order
+
+
+def format_interval(cell: iv.Interval) -> str:
+    return f"{cell.value:.1f} [{cell.low:.1f}, {cell.high:.1f}]"
+
+
+def _interval_column(ivals: IntervalIndex, labels: Sequence[str], key: ColumnKey) -> list[Cell]:
+    cells, comparison = ivals.cells[key], ivals.comparisons.get(key)
+    best = comparison.best if comparison is not None and comparison.significant else None
+    return [Cell(format_interval(cells[lab]), "best" if lab == best else "") if lab in cells else Cell("n/a") for lab in labels]
+
+
+def _manoeuvre_table(ivals: IntervalIndex, ctx: Context, scenario: str, title: str) -> Table:
+    labels = list(ctx.titles)
+    names = ivals.manoeuvres[scenario]
+    cols = [_interval_column(ivals, labels, (scenario, "rmse", ALL, ALL, m)) for m in names]
+    return Table(title, "Method", tuple(names), tuple((ctx.titles[lab], tuple(c[i] for c in cols)) for i, lab in enumerate(labels)))
+
+
+def _pair_runs(layout: Layout, label: str, seed: int) -> iv.PairRuns | None:
+    path = layout.pair(label, seed, ".npz")
+    if not path.is_file():
+        return None
+    p = np.load(path)
+    if "run_sse" not in p.files:
+        return None
+    return iv.PairRuns(p["run_ids"], p["run_sse"], p["run_samples"], p["run_max_abs"])
+
+
+def interval_summary(layout: Layout, ctx: Context, scenario: str, seeds: Sequence[int], level: float = iv.LEVEL,
+                     resamples: int = iv.RESAMPLES) -> dict[str, Any] | None:
+    """JSON-ready intervals of one scenario's error cells and the paired best-vs-runner-up tests, from the per-run
+    sums that every finished pair stored (estimators with a pair missing for some seed are left out; None if none)."""
+    runs: dict[str, list[iv.PairRuns]] = {}
+    for label in ctx.titles:
+        pairs = [_pair_runs(layout, label, seed) for seed in seeds]
+        if all(p is not None for p in pairs) and pairs:
+            runs[label] = [p for p in pairs if p is not None]
+    if not runs:
+        return None
+    run_ids = next(iter(runs.values()))[0].run_ids
+    parts = np.array([str(r).split("/") for r in run_ids])  # run id: group/scenario/vehicle/seed
+    manoeuvres, vehicles = sorted(set(parts[:, 1])), sorted(set(parts[:, 2]))
+    columns: list[tuple[str, str, str, str, Any, int | None]] = []  # metric, vehicle, wheel, manoeuvre, rows, wheel index
+    for m in ERROR_METRICS:
+        columns.append((m, ALL, ALL, ALL, slice(None), None))
+        columns += [(m, ALL, w, ALL, slice(None), i) for i, w in enumerate(CORNERS)]
+    if len(vehicles) > 1:
+        columns += [("rmse", v, ALL, ALL, parts[:, 2] == v, None) for v in vehicles]
+    columns += [("rmse", ALL, ALL, name, parts[:, 1] == name, None) for name in manoeuvres]
+    cells, comparisons = [], []
+    for metric, vehicle, wheel, manoeuvre, rows, index in columns:
+        key = {"scenario": scenario, "metric": metric, "vehicle": vehicle, "wheel": wheel, "manoeuvre": manoeuvre}
+        stats = {label: iv.stack(pairs, rows, index) for label, pairs in runs.items()}
+        for label, st in stats.items():
+            cell = iv.cell_interval(st, metric, level, resamples)
+            cells.append({"estimator": label, **key, **cell.to_dict(), "seeds": int(st.sse.shape[0]), "test_runs": int(st.sse.shape[1])})
+        comparison = iv.compare(stats, metric, level, resamples)
+        if comparison is not None:
+            comparisons.append({**key, **comparison.to_dict()})
+    return {"scenario": scenario, "level": level, "resamples": resamples, "method": "bootstrap over test runs x training seeds, percentile",
+            "test_runs": len(run_ids), "manoeuvres": manoeuvres, "cells": cells, "comparisons": comparisons}
+
+
+def interval_index(summaries: Sequence[Mapping[str, Any]]) -> IntervalIndex | None:
+    """The :class:`IntervalIndex` of the ``intervals`` of some scenario summaries (None if none has them)."""
+    cells: dict[ColumnKey, dict[str, iv.Interval]] = {}
+    comparisons: dict[ColumnKey, iv.Comparison] = {}
+    manoeuvres: dict[str, list[str]] = {}
+    for summary in summaries:
+        data = summary.get("intervals")
+        if not data:
+            continue
+        for c in data["cells"]:
+            key = (c["scenario"], c["metric"], c["vehicle"], c["wheel"], c["manoeuvre"])
+            cells.setdefault(key, {})[c["estimator"]] = iv.Interval(c["value"], c["low"], c["high"], c["level"])
+        for c in data["comparisons"]:
+            key = (c["scenario"], c["metric"], c["vehicle"], c["wheel"], c["manoeuvre"])
+            d = c["difference"]
+            comparisons[key] = iv.Comparison(c["best"], c["runner_up"], iv.Interval(d["value"], d["low"], d["high"], d["level"]))
+        manoeuvres[data["scenario"]] = list(data["manoeuvres"])
+    return IntervalIndex(cells, comparisons, manoeuvres) if cells else None
 
 
 # ---------------------------------------------------------------------------------------------
@@ -419,6 +534,14 @@ def summary_metrics(results: pd.DataFrame) -> list[dict[str, Any]]:
             for r in agg.itertuples()]
 
 
+def _marks_note(with_intervals: bool) -> str:
+    if not with_intervals:
+        return "Note: the **bold** value is the best and the <u>underlined</u> one the second best."
+    return ("Note: error cells are mean [95 % interval] (bootstrap over test runs and training seeds); **bold**: best, "
+            "where its paired difference to the runner-up excludes zero (no mark: a tie on this test set). "
+            "Uncertainty columns: **bold** best, <u>underlined</u> second.")
+
+
 def markdown(ctx: Context, preset: str, split: str, seeds: Sequence[int], results: pd.DataFrame,
              summaries: Sequence[Mapping[str, Any]], plots: Sequence[tuple[str, Path]]) -> str:
     """report.md: what was run, the tables, the definitions, timing and plots (paths relative to the report)."""
@@ -434,8 +557,9 @@ def markdown(ctx: Context, preset: str, split: str, seeds: Sequence[int], result
             lines.append(f"  - {spun['count']} runs spun out (body slip beyond 30 deg), "
                          + (f"kept: {spun['train']} train, {spun['val']} val, {spun['test']} test" if spun["kept"] else "left out"))
     lines += [f"- versions: {', '.join(f'{k} {v}' for k, v in summaries[0]['versions'].items() if k != 'platform')}", ""]
-    lines += [to_markdown(t) for t in tables(results, ctx)]
-    lines += ["Note: the **bold** value is the best and the <u>underlined</u> one the second best.", "",
+    ivals = interval_index(summaries)
+    lines += [to_markdown(t) for t in tables(results, ctx, ivals)]
+    lines += [_marks_note(ivals is not None), "",
               "## Definitions", "", DEFINITIONS, "", "## Timing", "",
               "| Scenario | Method | seed | fit (s) | predict (µs/sample) | reused |", "| --- | --- | ---: | ---: | ---: | :---: |"]
     for s in summaries:

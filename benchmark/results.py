@@ -2,6 +2,12 @@
 
 Tidy (one row per number): ``estimator, scenario, split, vehicle, seed, wheel, metric, value, unit``.
 
+Beside it, the per-sample predictions of every (estimator, training seed) pair
+(:func:`write_predictions`, ``predictions/<label>-seed<seed>.parquet``): one row per test sample
+with its run id (and the run's vehicle, scenario and data seed), time, the true load, the estimate
+and, for a probabilistic estimator, its standard deviation per wheel (:func:`predictions_schema`),
+so any metric can be recomputed.
+
 * ``estimator``: the row label of the table (a registry name, or an ablation variant's label);
 * ``scenario``: the benchmark scenario (:data:`benchmark.presets.SCENARIOS`);
 * ``split``: ``runs`` or ``unseen-vehicle`` (:data:`benchmark.splits.SPLITS`);
@@ -14,11 +20,12 @@ Tidy (one row per number): ``estimator, scenario, split, vehicle, seed, wheel, m
 from __future__ import annotations
 
 import json
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
@@ -50,6 +57,7 @@ METRICS: Mapping[str, str] = {
     "width_95": "N",
     "nees": "1",
 }
+PREDICTION_KEYS = ("estimator", "training_seed", "run_id", "vehicle", "scenario", "seed", "time_s")
 PARQUET_NAME = "results.parquet"
 CSV_NAME = "results.csv"
 
@@ -85,6 +93,34 @@ def write_parquet(df: pd.DataFrame, path: str | Path) -> Path:
     """Write ``df`` as Parquet atomically (temporary file in the same folder, then rename)."""
     table = pa.Table.from_pandas(check(df), schema=SCHEMA, preserve_index=False)
     return fileio.atomic_write(path, lambda tmp: pq.write_table(table, tmp))
+
+
+def predictions_schema(corners: Iterable[str], with_std: bool) -> pa.Schema:
+    """Columns of a predictions file: :data:`PREDICTION_KEYS`, then per wheel ``<c>_fz_N`` (truth),
+    ``<c>_fz_pred_N`` (estimate) and, with ``with_std``, ``<c>_fz_std_N``."""
+    keys = [pa.field("estimator", pa.string(), nullable=False), pa.field("training_seed", pa.int64(), nullable=False),
+            pa.field("run_id", pa.string(), nullable=False), pa.field("vehicle", pa.string(), nullable=False),
+            pa.field("scenario", pa.string(), nullable=False), pa.field("seed", pa.int64(), nullable=False),
+            pa.field("time_s", pa.float64(), nullable=False)]
+    kinds = ("", "_pred", "_std") if with_std else ("", "_pred")
+    return pa.schema(keys + [pa.field(f"{c}_fz{k}_N", pa.float64(), nullable=False) for c in corners for k in kinds])
+
+
+def write_predictions(path: str | Path, estimator: str, training_seed: int, keys: pd.DataFrame, corners: Sequence[str],
+                      truth: np.ndarray, mean: np.ndarray, std: np.ndarray | None) -> Path:
+    """One pair's per-sample predictions as Parquet, atomically; ``keys`` holds run_id, vehicle, scenario, seed, time_s."""
+    n = len(keys)
+    columns: dict[str, Any] = {"estimator": pa.array([estimator] * n, pa.string()),
+                               "training_seed": pa.array(np.full(n, training_seed, np.int64))}
+    columns.update({k: pa.array(keys[k].to_numpy()) for k in PREDICTION_KEYS[2:]})
+    for i, c in enumerate(corners):
+        columns[f"{c}_fz_N"] = pa.array(np.asarray(truth[:, i], np.float64))
+        columns[f"{c}_fz_pred_N"] = pa.array(np.asarray(mean[:, i], np.float64))
+        if std is not None:
+            columns[f"{c}_fz_std_N"] = pa.array(np.asarray(std[:, i], np.float64))
+    schema = predictions_schema(corners, std is not None)
+    table = pa.table({f.name: columns[f.name].cast(f.type) for f in schema}, schema=schema)
+    return fileio.atomic_write(path, lambda tmp: pq.write_table(table, tmp, compression="zstd"))
 
 
 def write_csv(df: pd.DataFrame, path: str | Path) -> Path:
@@ -143,6 +179,10 @@ class Layout:
 
     def model(self, label: str, seed: int) -> Path:
         return self.root / "models" / f"{label}-seed{seed}.pt"
+
+    def predictions(self, label: str, seed: int) -> Path:
+        """A pair's per-sample test predictions (:func:`write_predictions`)."""
+        return self.root / "predictions" / f"{label}-seed{seed}.parquet"
 
     def pair(self, label: str, seed: int, suffix: str) -> Path:
         """A finished (estimator, seed) pair's files: ``.json`` (written last), ``.parquet``, ``.npz``."""

@@ -52,7 +52,7 @@ import pandas as pd
 import pyarrow as pa
 
 import estimators
-from benchmark import metrics, report
+from benchmark import intervals, metrics, report
 from benchmark import results as res
 from benchmark.data import DEFAULT_CACHE, Dataset, ensure_dataset, register_vehicles, user_dataset
 from benchmark.presets import BenchScenario, Candidate, Preset
@@ -62,10 +62,11 @@ from datagen.generate import GenerationProgress, check_executor, process_map, ra
 from datagen.record import check_recording_support
 from datagen.schema import RUN_KEY, TARGETS, TIME_KEY, VEHICLE_KEY
 from suspension_sim import fileio
+from suspension_sim.mjcf import CORNERS
 from suspension_sim.provenance import versions
 
 MAX_STORED_ERRORS = 200_000  # rows of errors kept per pair for the histograms
-PAIR_FORMAT = 2  # what a pair's .npz holds (2: the per-manoeuvre and per-|a_y| errors); in the fingerprint
+PAIR_FORMAT = 3  # what a pair's .npz holds (3: per-run sums for the intervals, predictions file); in the fingerprint
 VERSIONED = ("wheel-load-lab", "numpy", "scipy", "pandas", "pyarrow", "torch", "mujoco", "numba", "rerun-sdk")
 
 
@@ -236,6 +237,7 @@ def run_scenario(config: RunConfig, scenario: BenchScenario, layout: res.Layout,
     table = res.concat(frames)
     res.write(table, layout.root)
     parts = report.breakdown(layout, context(config), config.seeds)
+    ivals = report.interval_summary(layout, context(config), scenario.name, config.seeds)
     plots = [(caption, path.relative_to(layout.root))
              for caption, path in report.scenario_plots(layout, context(config), scenario.title, min(config.seeds), parts)]
     summary = {**_header(config), "scenario": dataclasses.asdict(scenario),
@@ -249,7 +251,7 @@ def run_scenario(config: RunConfig, scenario: BenchScenario, layout: res.Layout,
                "timing": {"dataset_s": dataset_s, "pairs": [dataclasses.asdict(p) for p in pairs],
                           "total_s": time.perf_counter() - started, "load_average_start": load_average,
                           "executor": config.executor, "workers": config.workers, "ray_address": config.ray_address},
-               "metrics": report.summary_metrics(table), **({} if parts is None else parts.to_dict()),
+               "metrics": report.summary_metrics(table), **({} if parts is None else parts.to_dict()), "intervals": ivals,
                "recording": None,
                "plots": [[caption, path.as_posix()] for caption, path in plots]}
     res.write_json(summary, layout.summary)
@@ -307,7 +309,8 @@ def _pair_task(cand: Candidate, seed: int, config: RunConfig, scenario: BenchSce
 def _pair_files(task: PairTask) -> dict[str, Path]:
     layout = res.Layout(task.root)
     return {"record": layout.pair(task.cand.label, task.seed, ".json"), "rows": layout.pair(task.cand.label, task.seed, ".parquet"),
-            "model": layout.model(task.cand.label, task.seed), "arrays": layout.pair(task.cand.label, task.seed, ".npz")}
+            "model": layout.model(task.cand.label, task.seed), "arrays": layout.pair(task.cand.label, task.seed, ".npz"),
+            "predictions": layout.predictions(task.cand.label, task.seed)}
 
 
 def _reuse_pair(task: PairTask, layout: res.Layout, display: Display) -> tuple[pd.DataFrame, Pair] | None:
@@ -365,9 +368,12 @@ def run_pair(task: PairTask, data: tuple[pd.DataFrame, pd.DataFrame | None, pd.D
                   ay_rmse=binned["rmse"], ay_mae=binned["mae"], ay_samples=binned["count"])
     if pred.std is not None:
         arrays["window_std"] = pred.std[window]
+    arrays.update(_run_sums(test, truth, pred.mean))
     fileio.atomic_write(files["arrays"], lambda tmp: np.savez(tmp, **arrays))
+    res.write_predictions(files["predictions"], task.cand.label, task.seed, test[list(res.PREDICTION_KEYS[2:])], CORNERS,
+                          truth, pred.mean, pred.std)
     rmse = float(table[(table.metric == "rmse") & (table.vehicle == res.ALL) & (table.wheel == res.ALL)].value.iloc[0])
-    sha = {name: sha256_file(files[name]) for name in ("rows", "model", "arrays")}
+    sha = {name: sha256_file(files[name]) for name in ("rows", "model", "arrays", "predictions")}
     res.write_json({"label": task.cand.label, "estimator": task.cand.estimator, "seed": task.seed, "fingerprint": task.fingerprint,
                     "config": task.est_config, "fit_s": fit_s, "predict_s": predict_s, "test_samples": len(test), "rmse_N": rmse,
                     "files_sha256": sha}, files["record"])  # last: the pair counts as finished once its record is there
@@ -376,6 +382,12 @@ def run_pair(task: PairTask, data: tuple[pd.DataFrame, pd.DataFrame | None, pd.D
         for line in lines:
             display.log(line)
     return table, Pair(task.cand.label, task.seed, False, fit_s, predict_s, len(test)), lines
+
+
+def _run_sums(test: pd.DataFrame, truth: np.ndarray, mean: np.ndarray) -> dict[str, np.ndarray]:
+    """Per test run and wheel: sum of squared errors, samples and largest |error| (the intervals' statistics)."""
+    runs = intervals.PairRuns.from_errors(mean - truth, test[RUN_KEY].to_numpy())
+    return {"run_ids": runs.run_ids, "run_sse": runs.sse, "run_samples": runs.samples, "run_max_abs": runs.max_abs}
 
 
 # ---------------------------------------------------------------------------------------------
