@@ -39,6 +39,8 @@ DEFINITIONS = f"""\
 - RMSE and MaxError cells: mean over the training seeds [95 % interval]: a bootstrap that resamples the
   test runs and the training seeds together and recomputes the cell from per-run sums (RMSE) and
   maxima (MaxError), percentile interval; a deterministic estimator shows the test-run spread alone.
+  A resampled maximum cannot exceed the observed one, so MaxError's upper end is the cell's
+  largest seed value: read its interval as the spread below, not a bound above.
   **Bold** only where the paired (same resampled runs and seeds) interval of the best-vs-runner-up
   difference excludes zero; no mark: the best two are not told apart by this test set.
 - The other cells are the mean ± standard deviation of the per-seed values over the training seeds

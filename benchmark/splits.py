@@ -4,7 +4,8 @@
   validation and test (a stratum with fewer than 3 runs is an error). Inside a stratum the runs
   are ordered by one permutation of all the seeds, shared by every stratum, and the first
   ``round(test_fraction n)`` (at least 1) go to test, the next ``round(val_fraction n)`` (at
-  least 1) to validation, the rest to training. A seed fixes the road realisation and the
+  least 1; none when ``val_fraction`` is 0, and then 2 runs suffice) to validation, the rest to
+  training. A seed fixes the road realisation and the
   scenario's random parameters, so on a full grid (every stratum has every seed) this holds out
   whole seeds: the validation and test runs drive roads no training run has seen.
 * ``unseen-vehicle``: held-out vehicles. Every run of a test vehicle is in the test split and no
@@ -100,13 +101,14 @@ def _stratified(runs: pd.DataFrame, config: SplitConfig, rng: np.random.Generato
     rank = {seed: i for i, seed in enumerate(seeds[i] for i in rng.permutation(len(seeds)))}
     part = np.full(len(runs), "train", dtype=object)
     scenario = runs["scenario"] if "scenario" in runs.columns else pd.Series("", index=runs.index)
+    parts = PARTS if config.val_fraction > 0 else ("train", "test")
     for (vehicle, name), rows in runs.groupby([runs["vehicle"].astype(str), scenario.astype(str)], sort=True).indices.items():
         n = len(rows)
-        if n < len(PARTS):
+        if n < len(parts):
             raise SplitError(f"split 'runs': stratum (vehicle {vehicle}, scenario {name}) has {n} run(s), fewer than the "
-                             f"{len(PARTS)} parts (train, val, test); generate more seeds")
-        n_test = min(n - 2, max(1, round(config.test_fraction * n)))
-        n_val = min(n - 1 - n_test, max(1, round(config.val_fraction * n)))
+                             f"{len(parts)} parts ({', '.join(parts)}); generate more seeds")
+        n_test = min(n - len(parts) + 1, max(1, round(config.test_fraction * n)))
+        n_val = min(n - 1 - n_test, max(1, round(config.val_fraction * n))) if config.val_fraction > 0 else 0
         order = rows[np.argsort([rank[int(k)] for k in runs["seed"].to_numpy()[rows]], kind="stable")]
         part[order[:n_test]] = "test"
         part[order[n_test:n_test + n_val]] = "val"

@@ -91,26 +91,43 @@ def test_outputs(smoke: tuple[list[str], Path, str]) -> None:
     assert manoeuvres["manoeuvres"] == sorted({run.split("/")[1] for run in splits["test"]})  # run id: group/scenario/vehicle/seed
     assert len(manoeuvres["manoeuvres"]) > 1 and set(manoeuvres["rmse"]) == {TITLES.get(n, n) for n in names}
     assert sum(summary["by_lateral_acceleration"]["samples"]) == summary["split_counts"]["test_samples"]
+    assert summary["intervals"]["test_runs"] == len(splits["test"]) and summary["intervals"]["manoeuvres"] == manoeuvres["manoeuvres"]
+    for name in names:  # per-sample predictions: every test sample with its run id and time; the RMSE recomputes from them
+        pred = pd.read_parquet(out / "predictions" / f"{name}-seed0.parquet")
+        assert len(pred) == summary["split_counts"]["test_samples"] and set(pred.run_id) == set(splits["test"])
+        assert ("fl_fz_std_N" in pred.columns) == estimators.get(name).probabilistic
+        err = np.stack([pred[f"{c}_fz_pred_N"] - pred[f"{c}_fz_N"] for c in ("fl", "fr", "rl", "rr")])
+        seed0 = table[(table.estimator == name) & (table.seed == 0) & (table.metric == "rmse") & (table.vehicle == res.ALL)
+                      & (table.wheel == res.ALL)].value.iloc[0]
+        assert np.sqrt(np.mean(err**2)) == pytest.approx(seed0, rel=1e-9)
 
 
 @pytest.mark.slow
 def test_tables_match_the_tidy_file(smoke: tuple[list[str], Path, str]) -> None:
+    """Error cells: the tidy file's mean over seeds [its interval]; bold only where summary.json's paired test is significant."""
     _, out, printed = smoke
     table = res.read(out / res.CSV_NAME)
     text = (out / "report.md").read_text()
+    summary = json.loads((out / "summary.json").read_text())
     md = _markdown_table(text, "Force prediction error (N)")
     rmse, max_err = _expected_cells(table, "rmse"), _expected_cells(table, "max_error")
     for label in table.estimator.unique():
         row = md[TITLES.get(label, label)]
-        assert [_plain(c) for c in row] == [rmse[label], max_err[label]]
-        printed_row = next(line for line in printed.splitlines() if line.strip("│ ").startswith(TITLES.get(label, label) + " "))
-        assert rmse[label] in printed_row and max_err[label] in printed_row
-    means = {TITLES.get(k, k): float(v.split(" ")[0]) for k, v in rmse.items()}
-    best = min(means.values())
-    assert {name for name, cells in md.items() if cells[0].startswith("**")} == {n for n, m in means.items() if round(m, 3) == round(best, 3)}
+        for cell, expected in zip(row, (rmse[label], max_err[label])):
+            value, lo, hi = (float(x) for x in re.findall(r"[-\d.]+", _plain(cell)))
+            assert f"{value:.1f}" == f"{float(expected.split(' ')[0]):.1f}" and lo <= value <= hi
+            printed_row = next(line for line in printed.splitlines() if line.strip("│ ").startswith(TITLES.get(label, label) + " "))
+            assert _plain(cell).split(" [")[0] in printed_row
+    for k, metric in enumerate(("rmse", "max_error")):
+        test = next(c for c in summary["intervals"]["comparisons"]
+                    if c["metric"] == metric and c["vehicle"] == c["wheel"] == c["manoeuvre"] == res.ALL)
+        bold = {name for name, cells in md.items() if cells[k].startswith("**")}
+        assert bold == ({TITLES.get(test["best"], test["best"])} if test["significant"] else set())
     per_wheel = _markdown_table(text, "RMSE (N) per wheel")
     fl = _expected_cells(table, "rmse", wheel="fl")
-    assert all(_plain(per_wheel[TITLES.get(k, k)][0]) == v for k, v in fl.items())
+    assert all(_plain(per_wheel[TITLES.get(k, k)][0]).startswith(f"{float(v.split(' ')[0]):.1f} [") for k, v in fl.items())
+    per_manoeuvre = _markdown_table(text, "RMSE per manoeuvre (N)")
+    assert len(per_manoeuvre) == len(table.estimator.unique())
 
 
 @pytest.mark.slow

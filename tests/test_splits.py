@@ -81,5 +81,7 @@ def test_impossible_splits_fail_with_one_line() -> None:
         make_split(_runs(["fs_car"], ["a"], 3), "unseen-vehicle", SplitConfig())
     with pytest.raises(SplitError, match=r"^split 'runs': stratum \(vehicle b, scenario x\) has 2 run\(s\), fewer than the 3 parts"):
         make_split(pd.concat([_runs(["a"], ["x"], 3), _runs(["b"], ["x"], 2)]), "runs", SplitConfig())
+    no_val = make_split(_runs(["a", "b"], ["x"], 2), "runs", SplitConfig(val_fraction=0.0))
+    assert len(no_val.train) == len(no_val.test) == 2 and not no_val.val
     with pytest.raises(SplitError, match="valid: runs, unseen-vehicle"):
         check_kind("by-time")
