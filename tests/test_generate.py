@@ -230,6 +230,6 @@ def test_an_older_format_root_is_one_line_and_left_alone(tmp_path):
     root.mkdir()
     (root / OLD_MANIFEST).write_text('{"format_version": 1, "generations": [], "runs": []}')
     with pytest.raises(GenerateError, match=rf"^out: {re.escape(str(root))} holds a dataset of an older format \(manifest.json, "
-                                            r"the partition keys inside the files\); this version writes format 3: generate into a new folder"):
+                                            rf"the partition keys inside the files\); this version writes format {FORMAT_VERSION}: generate into a new folder"):
         generate(**SELECTION, out=root, workers=1)
     assert sorted(p.name for p in root.iterdir()) == [OLD_MANIFEST]
