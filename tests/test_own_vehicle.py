@@ -131,10 +131,11 @@ def test_record_takes_a_vehicle_file(tmp_path: Path) -> None:
 
 @pytest.fixture(scope="module")
 def own_dataset(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
-    """(vehicle file, dataset root): 'own_car' (a compact copy) and the compact, emergency braking, 2 seeds of 1 s."""
+    """(vehicle file, dataset root): 'own_car' (a compact copy) and the compact, emergency braking, 3 seeds of 1 s
+    (the runs split needs a run per part in every (vehicle, scenario))."""
     root = tmp_path_factory.mktemp("own")
     path = own_vehicle(root / "cars", "own_car")
-    generate("emergency", SCENARIO, [str(path), "compact"], seeds=2, out=root / "data", workers=1, duration_s=1.0)
+    generate("emergency", SCENARIO, [str(path), "compact"], seeds=3, out=root / "data", workers=1, duration_s=1.0)
     return path, root / "data"
 
 
@@ -142,12 +143,12 @@ def test_a_vehicle_file_is_keyed_by_its_name_with_its_sha256_recorded(own_datase
     path, root = own_dataset
     manifest = read_manifest(root)
     own = [e for e in manifest["runs"] if e["vehicle"] == "own_car"]
-    assert [e["run_id"] for e in own] == [f"emergency/{SCENARIO}/own_car/{s}" for s in (0, 1)]
+    assert [e["run_id"] for e in own] == [f"emergency/{SCENARIO}/own_car/{s}" for s in (0, 1, 2)]
     assert {e["vehicle_sha256"] for e in own} == {sha256_file(path)}
     meta = read_run(run_path(root, "emergency", SCENARIO, "own_car", 0)).meta
     assert meta["vehicle_sha256"] == sha256_file(path) and meta["vehicle_params"]["name"] == "own_car"
     assert str(path) not in json.dumps(manifest)  # no machine-specific paths in the manifest
-    again = generate("emergency", SCENARIO, [str(path), "compact"], seeds=2, out=root, workers=1, duration_s=1.0)
+    again = generate("emergency", SCENARIO, [str(path), "compact"], seeds=3, out=root, workers=1, duration_s=1.0)
     assert again.generated == 0  # a rerun finds every run up to date
 
 
@@ -161,7 +162,7 @@ def test_two_files_of_one_name_never_mix(own_dataset: tuple[Path, Path], tmp_pat
                               f"'own_car' in {root} came from (sha256 {sha256_file(path)[:12]}")
     with pytest.raises(GenerateError, match=r"^vehicles: two different files of the vehicle 'own_car': "):
         plan("emergency", SCENARIO, [str(path), str(other)], out=root)
-    assert len(read_manifest(root)["runs"]) == 4  # nothing was generated
+    assert len(read_manifest(root)["runs"]) == 6  # nothing was generated
 
 
 def test_workers_receive_the_vehicle_not_its_file(tmp_path: Path) -> None:
