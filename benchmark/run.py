@@ -1,7 +1,8 @@
 """Run the benchmark: dataset, split, one training per (estimator, seed), scores, outputs.
 
 Each finished (estimator, seed) pair is stored at once under ``pairs/``: its results rows
-(``.parquet``), its predictions over the most severe window and its errors (``.npz``), then a JSON
+(``.parquet``), its predictions over the most severe window, its errors and its per test run error
+sums for the intervals (``.npz``), every test sample's prediction (``predictions/``), then a JSON
 record with a fingerprint of everything it depends on (dataset content, split membership,
 estimator and its full config) and the SHA-256 of the pair's files, written last; its model goes to
 ``models/``. A rerun reuses every pair whose record is present with the same fingerprint and whose
