@@ -11,6 +11,16 @@ open-loop steering tests.
 * ``fishhook`` (NHTSA) and ``sine_with_dwell`` (FMVSS 126): steering-robot programs with the
   amplitude 6.5 times the steering-wheel angle that gives 0.3 g in a slowly increasing steer at
   80 km/h (13.5 deg/s ramp; linear fit over 0.1-0.375 g, as NHTSA does).
+
+Road classes (ISO 8608), drawn per road seed (:meth:`scenarios.registry.Scenario.road_class_of`):
+
+* :data:`PUBLIC_ROAD` (A 25 %, B 45 %, C 30 %) for the avoidance manoeuvres that happen in
+  traffic, ``double_lane_change`` and ``emergency_braking``: motorway to worn secondary road.
+* :data:`SHOULDER` (B 20 %, C 50 %, D 30 %) for ``distracted_driving``: the car leaves the lane
+  onto an unpaved or broken shoulder; the one random surface covers lane and shoulder, so its class
+  is the shoulder's, and the edge drop and potholes come on top.
+* :data:`PROVING_GROUND` (A 60 %, B 40 %) for ``fishhook`` and ``sine_with_dwell``: NHTSA and
+  FMVSS 126 run them on a proving ground's smooth, uniform pavement.
 """
 
 from __future__ import annotations
@@ -43,6 +53,9 @@ KMH = 1.0 / 3.6
 LANE_WIDTH_M = 3.5
 ALERT_DRIVER = DriverParams(preview_time_s=0.35, min_lookahead_m=2.0, reaction_delay_s=0.1, max_steering_rate_rad_per_s=15.0,
                             prediction_time_s=0.12)
+PUBLIC_ROAD = (("A", 0.25), ("B", 0.45), ("C", 0.30))
+SHOULDER = (("B", 0.20), ("C", 0.50), ("D", 0.30))
+PROVING_GROUND = (("A", 0.60), ("B", 0.40))
 STARTLED_DRIVER = DriverParams(preview_time_s=0.45, min_lookahead_m=2.0, reaction_delay_s=0.05, max_steering_rate_rad_per_s=12.0,
                                prediction_time_s=0.05)
 
@@ -76,7 +89,7 @@ def _double_lane_change(sc: Scenario, vehicle: Vehicle, rng: np.random.Generator
     coast = float(path.lateral_error_and_heading(gates[0].x_start_m, 0.0)[2])
     driver = PathDriver(vehicle, path, np.full(path.s_m.shape, speed), params, coast_from_s_m=coast)
     x, y, yaw = _lead_in_start(vehicle, path, p["start_s_m"])
-    road = road_for(path.bounds_m(), sc.road_class, seed, sc.mu)
+    road = road_for(path.bounds_m(), sc.road_class_of(seed), seed, sc.mu)
     return ScenarioRun(road, x, y, yaw, speed, driver, sc.duration_s,
                        {"entry_speed_m_per_s": speed, "left_first": left, "cone_margin_m": margin,
                         "planned_lateral_acceleration_g": speed**2 * k_max / GRAVITY_M_PER_S2, "road_seed": seed,
@@ -87,7 +100,7 @@ def _double_lane_change(sc: Scenario, vehicle: Vehicle, rng: np.random.Generator
 register(Scenario(
     name="double_lane_change", group="emergency",
     description="ISO 3888-2 obstacle avoidance (moose test) through its cone lanes, throttle released at lane 1.",
-    vehicles="road", duration_s=9.0, speed_band_m_per_s=(45.0 * KMH, 65.0 * KMH), road_class="A", mu=1.0,
+    vehicles="road", duration_s=9.0, speed_band_m_per_s=(45.0 * KMH, 65.0 * KMH), road_class=PUBLIC_ROAD, mu=1.0,
     build=_double_lane_change,
     params={"lead_in_m": 50.0, "start_s_m": 5.0, "cone_margin_m": (0.09, 0.11),
             "planned_lateral_acceleration_g": (0.55, 0.65)}))
@@ -106,7 +119,7 @@ def _emergency_braking(sc: Scenario, vehicle: Vehicle, rng: np.random.Generator)
     path = _straight(length)
     driver = BrakingDriver(vehicle, path, np.full(path.s_m.shape, speed), params, brake_at)
     x, y, yaw = _lead_in_start(vehicle, path, 5.0)
-    road = road_for(path.bounds_m(), sc.road_class, seed, sc.mu, dx_m=0.1)
+    road = road_for(path.bounds_m(), sc.road_class_of(seed), seed, sc.mu, dx_m=0.1)
     return ScenarioRun(road, x, y, yaw, speed, driver, sc.duration_s,
                        {"entry_speed_m_per_s": speed, "brake_at_s": brake_at, "road_seed": seed, "driver": params.to_dict(),
                         "abs": vehicle.chassis_control.abs, "target_slip": driver.limiter.target_slip,
@@ -116,7 +129,7 @@ def _emergency_braking(sc: Scenario, vehicle: Vehicle, rng: np.random.Generator)
 register(Scenario(
     name="emergency_braking", group="emergency",
     description="Straight-line full braking from 100 km/h to a stop (ABS, or a wheel-slip limiter without it).",
-    vehicles="road", duration_s=8.0, speed_band_m_per_s=(98.0 * KMH, 102.0 * KMH), road_class="A", mu=1.0,
+    vehicles="road", duration_s=8.0, speed_band_m_per_s=(98.0 * KMH, 102.0 * KMH), road_class=PUBLIC_ROAD, mu=1.0,
     build=_emergency_braking, params={"brake_at_s": (1.5, 2.5)}))
 
 
@@ -153,7 +166,7 @@ def _distracted_driving(sc: Scenario, vehicle: Vehicle, rng: np.random.Generator
         events.append(RoadEvent(kind="pothole", x_m=float(xh), y_m=float(yh), length_m=float(lh), width_m=float(lh),
                                 depth_m=float(dh)))
     x, y, yaw = _lead_in_start(vehicle, path, 5.0)
-    road = road_for((0.0, length, -8.0, 8.0), sc.road_class, seed, sc.mu, dx_m=0.1, events=tuple(events))
+    road = road_for((0.0, length, -8.0, 8.0), sc.road_class_of(seed), seed, sc.mu, dx_m=0.1, events=tuple(events))
     return ScenarioRun(road, x, y, yaw, speed, driver, sc.duration_s,
                        {"entry_speed_m_per_s": speed, "distract_at_s": distract_at, "drift_radius_m": drift_radius,
                         "drift_steering_wheel_angle_rad": drift, "notice_lateral_offset_m": notice,
@@ -166,7 +179,7 @@ def _distracted_driving(sc: Scenario, vehicle: Vehicle, rng: np.random.Generator
 register(Scenario(
     name="distracted_driving", group="emergency",
     description="Drift onto a rough shoulder over an edge drop, late overcorrection, counter-steer and recovery.",
-    vehicles="road", duration_s=16.0, speed_band_m_per_s=(70.0 * KMH, 85.0 * KMH), road_class="B", mu=1.0,
+    vehicles="road", duration_s=16.0, speed_band_m_per_s=(70.0 * KMH, 85.0 * KMH), road_class=SHOULDER, mu=1.0,
     build=_distracted_driving, events=("edge_drop", "pothole"),
     params={"distract_at_s": (2.0, 3.0), "drift_radius_m": (500.0, 800.0), "wheels_over_edge_m": (0.3, 0.6),
             "overcorrect_lateral_acceleration_g": (1.0, 1.2), "overcorrect_hold_s": (0.7, 0.9),
@@ -229,7 +242,7 @@ def _open_loop(sc: Scenario, vehicle: Vehicle, rng: np.random.Generator, program
     driver = OpenLoopDriver(vehicle, path, np.full(path.s_m.shape, speed), params, program, start)
     x, y, yaw = _lead_in_start(vehicle, path, 5.0)
     reach = speed * (sc.duration_s - start)
-    road = road_for((0.0, speed * start + reach, -reach, reach), sc.road_class, seed, sc.mu, max_width_m=25.6,
+    road = road_for((0.0, speed * start + reach, -reach, reach), sc.road_class_of(seed), seed, sc.mu, max_width_m=25.6,
                     max_length_m=409.6)
     return ScenarioRun(road, x, y, yaw, speed, driver, sc.duration_s,
                        {"entry_speed_m_per_s": speed, "direction": direction, "steer_at_s": start,
@@ -251,13 +264,13 @@ def _sine_with_dwell(sc: Scenario, vehicle: Vehicle, rng: np.random.Generator) -
 register(Scenario(
     name="fishhook", group="emergency",
     description="NHTSA fishhook: 720 deg/s steer to 6.5 x the 0.3 g angle, 250 ms dwell, counter-steer, hold; coasting.",
-    vehicles="road", duration_s=8.0, speed_band_m_per_s=(56.0 * KMH, 72.0 * KMH), road_class="A", mu=1.0,
+    vehicles="road", duration_s=8.0, speed_band_m_per_s=(56.0 * KMH, 72.0 * KMH), road_class=PROVING_GROUND, mu=1.0,
     build=_fishhook, params={"steer_at_s": (1.5, 2.0), "amplitude_factor": 6.5, "max_amplitude_deg": 270.0, "dwell_s": 0.25}))
 
 register(Scenario(
     name="sine_with_dwell", group="emergency",
     description="FMVSS 126 sine with dwell: 0.7 Hz, 0.5 s dwell, 6.5 x the 0.3 g angle, from 80 km/h coasting.",
-    vehicles="road", duration_s=7.0, speed_band_m_per_s=(79.0 * KMH, 81.0 * KMH), road_class="A", mu=1.0,
+    vehicles="road", duration_s=7.0, speed_band_m_per_s=(79.0 * KMH, 81.0 * KMH), road_class=PROVING_GROUND, mu=1.0,
     build=_sine_with_dwell,
     params={"steer_at_s": (1.5, 2.0), "amplitude_factor": 6.5, "max_amplitude_deg": 270.0, "frequency_hz": 0.7,
             "dwell_s": 0.5}))

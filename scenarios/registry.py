@@ -7,6 +7,12 @@ road, the start pose and speed, the driver and the realised parameters. ``Scenar
 seeds the generator with ``default_rng(seed)``; the road seed is its first draw, so one seed
 gives the same road to every vehicle.
 
+Road class: a fixed ISO 8608 class (or None: flat), or a distribution over classes, ((class,
+probability), ...), from which each road draws its class with a generator seeded by
+(:data:`ROAD_CLASS_STREAM`, scenario name, road seed) (:meth:`Scenario.road_class_of`):
+reproducible from the seed, shared by every vehicle of that seed like the rest of the road,
+independent across manoeuvres, and without shifting the manoeuvre's other draws.
+
 Vehicle sets: ``"road"`` is every vehicle of the family that is not a Formula Student car,
 ``"fs"`` every one that is (``vehicle_class == "formula_student"``); an explicit tuple names them.
 """
@@ -20,13 +26,16 @@ from typing import Any, Protocol
 import numpy as np
 
 from scenarios.driver import VehicleState
-from suspension_sim.road import RoadEvent, RoadSpec
+from suspension_sim.road import ISO_GD_N0_M3, RoadEvent, RoadSpec
+from suspension_sim.seeding import name_key
 from suspension_sim.simulator import Controls
 from suspension_sim.vehicle import Vehicle, load_vehicle, vehicle_names
 
 GROUPS = ("normal", "emergency", "fs")
 VEHICLE_SETS = ("road", "fs")
 FS_VEHICLE_CLASS = "formula_student"
+ROAD_CLASS_STREAM = 0x2C1A  # separates the road-class draw from the road seed's other uses
+RoadClass = str | None | tuple[tuple[str, float], ...]  # fixed class, flat, or ((class, probability), ...)
 
 
 class Driver(Protocol):
@@ -51,7 +60,8 @@ class ScenarioRun:
 @dataclass(frozen=True)
 class Scenario:
     """A manoeuvre: ``build(scenario, vehicle, rng) -> ScenarioRun``; ``params`` holds its own
-    settings (numbers, or (low, high) ranges drawn per run)."""
+    settings (numbers, or (low, high) ranges drawn per run); ``road_class`` a class, None or a
+    distribution over classes (module docstring)."""
 
     name: str
     group: str
@@ -59,7 +69,7 @@ class Scenario:
     vehicles: str | tuple[str, ...]
     duration_s: float
     speed_band_m_per_s: tuple[float, float]
-    road_class: str | None
+    road_class: RoadClass
     mu: float
     build: Callable[[Scenario, Vehicle, np.random.Generator], ScenarioRun] = field(repr=False, compare=False)
     events: tuple[str, ...] = ()  # kinds of road events the manoeuvre places
@@ -75,6 +85,7 @@ class Scenario:
         lo, hi = self.speed_band_m_per_s
         if not 0.0 <= lo <= hi:
             raise ValueError(f"speed_band_m_per_s: needs 0 <= low <= high, got {self.speed_band_m_per_s!r}")
+        check_road_class(self.road_class)
 
     def meant_for(self, vehicle: Vehicle) -> bool:
         if isinstance(self.vehicles, tuple):
@@ -98,12 +109,20 @@ class Scenario:
         duration = run.duration_s if duration_s is None else float(duration_s)
         return replace(run, duration_s=duration, params={**run.params, "duration_s": duration})
 
+    def road_class_of(self, road_seed: int) -> str | None:
+        """The ISO class of the road with ``road_seed``: fixed, or drawn from the distribution (module docstring)."""
+        if not isinstance(self.road_class, tuple):
+            return self.road_class
+        classes, probs = zip(*self.road_class, strict=True)
+        rng = np.random.default_rng([ROAD_CLASS_STREAM, name_key(self.name), int(road_seed)])
+        return str(rng.choice(classes, p=probs))
+
     def to_dict(self) -> dict[str, Any]:
         """JSON-able description (for ``suspension-sim scenarios`` and dataset metadata)."""
         return {"name": self.name, "group": self.group, "description": self.description,
                 "vehicles": self.vehicles if isinstance(self.vehicles, str) else list(self.vehicles),
                 "duration_s": self.duration_s, "speed_band_m_per_s": list(self.speed_band_m_per_s),
-                "road_class": self.road_class, "mu": self.mu, "events": list(self.events),
+                "road_class": dict(self.road_class) if isinstance(self.road_class, tuple) else self.road_class, "mu": self.mu, "events": list(self.events),
                 "params": {k: list(v) if isinstance(v, tuple) else v for k, v in self.params.items()}}
 
 
@@ -143,6 +162,17 @@ def draw(rng: np.random.Generator, value: Any) -> Any:
 
 
 # --- helpers shared by the manoeuvre builders -------------------------------------------------
+
+
+def check_road_class(road_class: RoadClass) -> None:
+    """A class of ISO 8608, None, or ((class, probability), ...) with distinct classes and probabilities summing to 1."""
+    pairs = road_class if isinstance(road_class, tuple) else ((road_class, 1.0),) if road_class is not None else ()
+    classes = [c for c, _ in pairs]
+    if any(c not in ISO_GD_N0_M3 for c in classes) or len(set(classes)) != len(classes):
+        raise ValueError(f"road_class: needs distinct classes of {', '.join(ISO_GD_N0_M3)}, got {road_class!r}")
+    probs = np.array([p for _, p in pairs], dtype=float)
+    if isinstance(road_class, tuple) and (not road_class or (probs < 0).any() or abs(probs.sum() - 1.0) > 1e-9):
+        raise ValueError(f"road_class: probabilities must be >= 0 and sum to 1, got {road_class!r}")
 
 
 def road_for(bounds_m: tuple[float, float, float, float], iso_class: str | None, seed: int, mu: float,

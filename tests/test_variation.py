@@ -21,7 +21,7 @@ from datagen.cli import app as sim_app
 from datagen.dataset import METADATA_KEY, build_table, run_metadata, vehicle_params, write_run
 from datagen.generate import GenerateError, plan, run_task
 from datagen.sensors import SensorConfig, sample
-from scenarios.runner import simulate, spin_metrics, static_wheel_loads_N
+from scenarios.runner import run_flags, simulate, static_wheel_loads_N
 from suspension_sim.mjcf import build_vehicle_xml
 from suspension_sim.simulator import T_COIL, T_CY, T_FY, T_FZ, Simulator
 from suspension_sim.validate import static_checks
@@ -144,7 +144,7 @@ def test_none_gives_the_nominal_runs_byte_identical_and_production_differs(tmp_p
     raw = simulate(v, SCENARIO, 1, duration_s=1.0)
     sampled = sample(raw, v, SensorConfig())
     keys = {"run_id": task.run_id, "vehicle": "compact", "scenario": SCENARIO, "group": "emergency", "seed": 1}
-    bypass = build_table({**keys, **sampled.columns}, {**run_metadata(raw, v, sampled, SensorConfig()), **spin_metrics(raw)})
+    bypass = build_table({**keys, **sampled.columns}, {**run_metadata(raw, v, sampled, SensorConfig()), **run_flags(raw)})
     write_run(tmp_path / "bypass.parquet", bypass)
     nominal = _table_without_metadata(files["none"])
     assert nominal.equals(_table_without_metadata(tmp_path / "bypass.parquet"))
