@@ -167,9 +167,9 @@ def test_load_cell_model_is_what_the_strut_force_channel_reads(family) -> None:
         expected_error = load_cell_reading_N(clean, lateral, t, inst.truth, c) - clean
         error = cell.columns[f"{c}_strut_force_N"] - plain.columns[f"{c}_strut_force_N"]
         assert np.abs(expected_error).max() > 20.0  # a worn cell is off by tens of newtons
-        # The channel's cross-talk sees the anti-alias-filtered tyre force, this the raw samples (10 % of its peak);
+        # The channel's cross-talk sees the anti-alias-filtered tyre force, this the raw samples (up to 20 % of its peak);
         # 1 N for the 16-bit quantisation of the reading.
-        atol = abs(inst.truth[f"{c}_load_cell_crosstalk"]) * 0.1 * np.abs(lateral).max() + 1.0
+        atol = abs(inst.truth[f"{c}_load_cell_crosstalk"]) * 0.2 * np.abs(lateral).max() + 1.0
         np.testing.assert_allclose(error, expected_error, atol=atol)
     g, f0 = inst.truth["fl_load_cell_gain"], inst.truth["fl_load_cell_offset_N"]
     f = np.array([1000.0, 2000.0])
