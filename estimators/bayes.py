@@ -183,6 +183,25 @@ class BayesMLP(nn.Module):
             h = z
         raise AssertionError("unreachable: the output layer returns")
 
+    def draw(self, n_samples: int, generator: torch.Generator | None) -> list[tuple[torch.Tensor, torch.Tensor]]:
+        """The (weights, bias) of every layer that ``forward`` (mode "train" or "batch") draws from ``generator``,
+        in its order, to serve many single rows with the same S networks (:meth:`forward_drawn`)."""
+        if self.dropout is not None:
+            raise ValueError("BayesMLP.draw: NS-Dropout draws per row; serve it with forward(mode='local')")
+        n = n_samples if self.stochastic else 1
+        return [layer.sample(n, generator) for layer in self.layers]
+
+    def forward_drawn(self, x: torch.Tensor, draws: Sequence[tuple[torch.Tensor, torch.Tensor]]) -> torch.Tensor:
+        """(S, B, n_out): ``forward`` without FiLM with the weight sets of :meth:`draw` (no new draws)."""
+        inplace = not torch.is_grad_enabled()
+        h, last = x, len(draws) - 1
+        for k, (w, b) in enumerate(draws):
+            z = _affine(h, w, b)
+            if k == last:
+                return z
+            h = INPLACE_ACTIVATIONS[self.activation](z) if inplace else self.act(z)
+        raise ValueError("BayesMLP.forward_drawn: no layers drawn")
+
 
 def _affine(h: torch.Tensor, w: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     """b + h @ w batched over the sample axis: h (S or 1, B, i) or (B, i), w (S or 1, i, o), b (S or 1, 1, o)."""

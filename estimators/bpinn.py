@@ -28,6 +28,7 @@ from torch import nn
 
 from estimators.base import register
 from estimators.bayes import BayesMLP
+from estimators.online import NetForward
 from estimators.training import Batch
 from estimators.variational import VariationalEstimator, VIConfig, sample_var
 
@@ -83,3 +84,13 @@ class BPINN(VariationalEstimator):
     def _std(self, out: torch.Tensor) -> torch.Tensor:
         """Total predictive std: sqrt(var over the S samples + sigma_u^2) (module docstring)."""
         return torch.sqrt(sample_var(out) + torch.exp(2.0 * self.net_.log_sigma_u))
+
+    def _online_forward(self) -> NetForward:
+        """The S weight sets of ``predict`` (its generator, seeded from the config) drawn once: one row is
+        S small matmuls, no per-row draws."""
+        self.net_.eval()
+        gen = torch.Generator(device=self.device()).manual_seed(self.config.seed + 1)
+        with torch.inference_mode():
+            draws = self.net_.mlp.draw(self._predict_samples(), gen)
+        mlp = self.net_.mlp
+        return lambda x, x_prev: mlp.forward_drawn(x, draws)

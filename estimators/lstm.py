@@ -33,7 +33,8 @@ from torch import nn
 
 from datagen.schema import RUN_KEY
 from estimators.base import Estimator, EstimatorConfig, Prediction, ProgressFn, TrainingProgress, register
-from estimators.features import Inputs, Standardizer, make_inputs
+from estimators.features import Inputs, InputSpec, Standardizer, make_inputs
+from estimators.online import RowReader
 
 PREDICT_CHUNK_ROWS = 4096
 
@@ -246,6 +247,10 @@ class LSTM(Estimator):
         out[data.order] = self._forward(self.net_, self.window_, data, np.arange(len(data.x)))
         return Prediction(out)
 
+    def _online(self) -> "LSTMOnline":
+        """The hook of :func:`estimators.online.online`: one row at a time, no DataFrame."""
+        return LSTMOnline(self)
+
     def _state(self) -> dict[str, Any]:
         return {"window": self.window_, "hidden": self.hidden_, "net": {k: v.cpu() for k, v in self.net_.state_dict().items()},
                 "x_scaler": self.x_scaler_.state(), "y_scaler": self.y_scaler_.state(), "search": self.search_,
@@ -261,6 +266,41 @@ class LSTM(Estimator):
         self.search_ = list(state["search"])
         self.epochs_ = int(state["epochs"])
         self.val_rmse_N_ = float(state["val_rmse_N"])
+
+
+class LSTMOnline:
+    """Each run's last W standardised rows in its own (W, d) window, shifted by one row per sample.
+
+    A run's first row fills the whole window (its first sample repeated before its start, as in
+    ``predict``); the network then reads the (1, W, d) window in inference mode.
+    """
+
+    def __init__(self, estimator: LSTM) -> None:
+        self._est = estimator
+        self._reader = RowReader(estimator.name, InputSpec().columns)
+        self._x_mean = estimator.x_scaler_.mean.astype(np.float32)  # Standardizer.transform on float32 input
+        self._x_scale = estimator.x_scaler_.scale.astype(np.float32)
+        self._device = estimator.device()
+        self._windows: dict[object, np.ndarray] = {}
+
+    def update(self, row: Any) -> tuple[np.ndarray, None]:
+        z = (self._reader.read(row) - self._x_mean) / self._x_scale
+        run = row.get(RUN_KEY)
+        window = self._windows.get(run)
+        if window is None:
+            window = self._windows[run] = np.repeat(z[None], self._est.window_, axis=0)
+        else:
+            window[:-1] = window[1:]
+            window[-1] = z
+        with torch.inference_mode():
+            out = self._est.net_(torch.from_numpy(window).unsqueeze(0).to(self._device))
+        return self._est.y_scaler_.inverse(out[0].cpu().numpy().astype(np.float64)), None
+
+    def reset(self, run_id: str | None = None) -> None:
+        if run_id is None:
+            self._windows.clear()
+        else:
+            self._windows.pop(run_id, None)
 
 
 def _validation(train: pd.DataFrame, val: pd.DataFrame | None) -> tuple[pd.DataFrame, pd.DataFrame]:

@@ -23,11 +23,12 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any, Protocol
 
 import numpy as np
 import pandas as pd
+import torch
 
 from datagen.schema import RUN_KEY, SENSORS, TIME_KEY
 
@@ -117,6 +118,73 @@ class BufferedOnline:
             self._buffers.clear()
         else:
             self._buffers.pop(run_id, None)
+
+
+class RowReader:
+    """One row's input columns into a preallocated buffer (no DataFrame), checked finite with the time.
+
+    The buffer holds what ``frames.loc[:, columns].to_numpy(dtype=dtype)`` gives for that row;
+    a non-finite or non-numeric input raises :class:`NonFiniteInputError` (one line) and leaves the
+    caller's state alone. The buffer is reused: copy it to keep it.
+    """
+
+    def __init__(self, who: str, columns: Sequence[str], dtype: type = np.float32) -> None:
+        self.who = who
+        self.columns = tuple(columns)
+        self.buffer = np.empty(len(self.columns), dtype=dtype)
+
+    def read(self, row: Mapping[str, Any]) -> np.ndarray:
+        try:
+            self.buffer[:] = [row[c] for c in self.columns]
+            ok = bool(np.isfinite(self.buffer).all()) and math.isfinite(float(row.get(TIME_KEY, 0.0)))
+        except (TypeError, ValueError):
+            ok = False
+        if not ok:
+            check_finite(self.who, row, (*self.columns, TIME_KEY))  # names the input
+            raise NonFiniteInputError(f"{self.who} online: run {row.get(RUN_KEY)!r}: an input overflows {self.buffer.dtype}; "
+                                      "the sample was not used (the run's state is unchanged)")
+        return self.buffer
+
+
+NetForward = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]  # (x_t (1, d), x_prev (1, d)) standardised -> (S, 1, 4)
+
+
+class NetOnline:
+    """Serving of a network on standardised (x_t, x_{t-1}): one row in, no DataFrame, inference mode.
+
+    ``estimator`` has ``x_scaler_``, ``y_scaler_``, ``device()`` and ``_std(out)`` (the physics-informed
+    networks of :mod:`estimators.training`); ``forward`` maps the standardised x_t, x_{t-1} of one row to
+    the S standardised outputs, the same numbers ``predict`` computes for that row. Each run keeps
+    its last standardised x_t as the next x_{t-1}; a run's first row uses x_{t-1} = x_t.
+    """
+
+    def __init__(self, estimator: Any, forward: NetForward, columns: Sequence[str]) -> None:
+        self._est = estimator
+        self._forward = forward
+        self._reader = RowReader(estimator.name, columns)
+        self._x_mean = estimator.x_scaler_.mean.astype(np.float32)  # Standardizer.transform on float32 input
+        self._x_scale = estimator.x_scaler_.scale.astype(np.float32)
+        self._y_mean, self._y_scale = estimator.y_scaler_.mean, estimator.y_scaler_.scale
+        self._device = estimator.device()
+        self._prev: dict[object, torch.Tensor] = {}
+
+    def update(self, row: Mapping[str, Any]) -> tuple[np.ndarray, np.ndarray | None]:
+        z = (self._reader.read(row) - self._x_mean) / self._x_scale
+        x = torch.from_numpy(z).view(1, -1).to(self._device)
+        run = row.get(RUN_KEY)
+        x_prev = self._prev.get(run, x)
+        with torch.inference_mode():
+            out = self._forward(x, x_prev)
+            mean = out.mean(dim=0)[0].double().cpu().numpy() * self._y_scale + self._y_mean
+            std = self._est._std(out)
+        self._prev[run] = x
+        return mean, None if std is None else std[0].double().cpu().numpy() * self._y_scale
+
+    def reset(self, run_id: str | None = None) -> None:
+        if run_id is None:
+            self._prev.clear()
+        else:
+            self._prev.pop(run_id, None)
 
 
 def online(estimator: Servable) -> OnlineEstimator:

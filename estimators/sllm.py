@@ -14,13 +14,16 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
+import numpy as np
 import pandas as pd
 
-from datagen.schema import VEHICLE_KEY, clean_name
+from datagen.schema import RUN_KEY, VEHICLE_KEY, clean_name
 from estimators.base import Estimator, EstimatorConfig, Prediction, ProgressFn, register
 from estimators.features import check_columns
-from estimators.physics import physics_loads
-from suspension_sim.sllm.estimation import CHANNELS
+from estimators.online import RowReader
+from estimators.physics import PhysicsUndefinedError, physics_loads
+from estimators.vehicles import vehicle as named_vehicle
+from suspension_sim.sllm.estimation import CHANNELS, wheel_load
 
 
 @dataclass(frozen=True)
@@ -50,8 +53,37 @@ class SLLMEstimator(Estimator):
         channels = frames[[VEHICLE_KEY, *columns]].set_axis([VEHICLE_KEY, *CHANNELS], axis=1)
         return Prediction(physics_loads(channels))
 
+    def _online(self) -> "SLLMOnline":
+        """The hook of :func:`estimators.online.online`: the numpy SLLM on one row, no DataFrame or torch."""
+        return SLLMOnline(self)
+
     def _state(self) -> dict[str, Any]:
         return {"vehicles": list(self.vehicles_)}
 
     def _restore(self, state: dict[str, Any]) -> None:
         self.vehicles_ = tuple(state["vehicles"])
+
+
+class SLLMOnline:
+    """One row through the numpy estimation-mode SLLM (:func:`suspension_sim.sllm.estimation.wheel_load`):
+    the channels as one-sample views of a float64 buffer; ``predict`` evaluates the same equations in torch."""
+
+    def __init__(self, estimator: SLLMEstimator) -> None:
+        self._name = estimator.name
+        self._reader = RowReader(estimator.name, estimator._columns(), np.float64)
+        buffer = self._reader.buffer
+        self._channels = {c: buffer[i:i + 1] for i, c in enumerate(CHANNELS)}
+
+    def update(self, row: Any) -> tuple[np.ndarray, None]:
+        self._reader.read(row)
+        name = str(row[VEHICLE_KEY])
+        try:
+            fz = wheel_load(named_vehicle(name), self._channels)[0]
+        except (OSError, ValueError) as exc:
+            raise PhysicsUndefinedError(f"{self._name} online: run {row.get(RUN_KEY)!r}: vehicle {name!r}: {exc}") from None
+        if not np.isfinite(fz).all():
+            raise PhysicsUndefinedError(f"{self._name} online: run {row.get(RUN_KEY)!r}: non-finite wheel load")
+        return fz.astype(np.float64), None
+
+    def reset(self, run_id: str | None = None) -> None:
+        """Nothing to forget: every estimate reads its own sample only."""

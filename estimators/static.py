@@ -17,9 +17,10 @@ from typing import Any, ClassVar
 import numpy as np
 import pandas as pd
 
-from datagen.schema import VEHICLE_KEY
+from datagen.schema import RUN_KEY, VEHICLE_KEY
 from estimators.base import Estimator, EstimatorConfig, Prediction, ProgressFn, register
 from estimators.features import check_columns
+from estimators.online import check_finite
 from estimators.vehicles import vehicle
 
 
@@ -52,8 +53,33 @@ class StaticLoad(Estimator):
         table = np.array([self.loads_.get(str(v)) or schema_wheel_loads_N(str(v)) for v in names], dtype=np.float64)
         return Prediction(table[codes].reshape(len(frames), 4))
 
+    def _online(self) -> "StaticOnline":
+        """The hook of :func:`estimators.online.online`: a table look-up per row."""
+        return StaticOnline(self)
+
     def _state(self) -> dict[str, Any]:
         return {"loads": {k: list(v) for k, v in self.loads_.items()}}
 
     def _restore(self, state: dict[str, Any]) -> None:
         self.loads_ = {k: tuple(float(x) for x in v) for k, v in state["loads"].items()}
+
+
+class StaticOnline:
+    """The vehicle's static loads for every row (the sample's sensors checked finite, as any server does)."""
+
+    def __init__(self, estimator: StaticLoad) -> None:
+        self._est = estimator
+        self._table: dict[str, np.ndarray] = {}
+
+    def update(self, row: Any) -> tuple[np.ndarray, None]:
+        check_finite(self._est.name, row)
+        name = row.get(VEHICLE_KEY)
+        if name is None or (isinstance(name, float) and np.isnan(name)):
+            raise ValueError(f"{self._est.name} online: run {row.get(RUN_KEY)!r}: key column {VEHICLE_KEY!r} is missing")
+        loads = self._table.get(str(name))
+        if loads is None:
+            loads = self._table[str(name)] = np.array(self._est.loads_.get(str(name)) or schema_wheel_loads_N(str(name)))
+        return loads.copy(), None
+
+    def reset(self, run_id: str | None = None) -> None:
+        """Nothing to forget: the estimate does not depend on the run's past."""

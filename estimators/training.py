@@ -33,7 +33,8 @@ from torch import nn
 
 from estimators.base import Estimator, EstimatorConfig, Prediction, ProgressFn, TrainingProgress
 from estimators.bayes import BayesMLP
-from estimators.features import Inputs, Standardizer, make_inputs
+from estimators.features import Inputs, InputSpec, Standardizer, make_inputs
+from estimators.online import NetForward, NetOnline
 from estimators.physics import PhysicsFn, physics_loads
 
 PREDICT_CHUNK_ROWS = 1024  # rows per forward pass in predict: (S, rows, width) activations near the L2 cache
@@ -251,6 +252,22 @@ class PhysicsInformedEstimator(Estimator):
                     stds.append(std.double().cpu())
         mean = torch.cat(means).numpy() if means else np.zeros((0, 4))
         return mean, torch.cat(stds).numpy() if stds else None
+
+    def _online(self) -> NetOnline:
+        """One row at a time, no DataFrame (:class:`estimators.online.NetOnline`) through :meth:`_online_forward`."""
+        return NetOnline(self, self._online_forward(), InputSpec().columns)
+
+    def _online_forward(self) -> NetForward:
+        """``_forward`` of one standardised row as ``predict`` calls it: the generator reseeded per row, so a
+        stochastic network draws what ``predict`` draws for its first chunk (a subclass may precompute the draws)."""
+        self.net_.eval()
+        gen = torch.Generator(device=self.device())
+        seed, samples = self.config.seed + 1, self._predict_samples()
+
+        def forward(x: torch.Tensor, x_prev: torch.Tensor) -> torch.Tensor:
+            return self._forward(x, x_prev, samples, gen.manual_seed(seed), training=False)
+
+        return forward
 
     # --- save / load ----------------------------------------------------------------------
 

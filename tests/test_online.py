@@ -6,12 +6,13 @@ contract (tests/test_estimator_contract.py).
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from estimators.ekf import EKF, EKFOnline
-from estimators.lstm import LSTM
+from estimators.lstm import LSTM, LSTMOnline
 from estimators.online import DEFAULT_CONTEXT_SAMPLES, BufferedOnline, context_samples, online
-from estimators.static import StaticLoad
+from estimators.static import StaticLoad, StaticOnline
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
@@ -20,9 +21,10 @@ def test_context_samples_and_servers(small_frames):
     train, _ = small_frames
     static = StaticLoad().fit(train)
     assert context_samples(static) == DEFAULT_CONTEXT_SAMPLES
-    assert isinstance(online(static), BufferedOnline)
+    assert isinstance(online(static), StaticOnline)
     lstm = LSTM(windows=(6,), hidden_sizes=(8,), samples_per_epoch=2000, max_epochs=1).fit(train)
     assert context_samples(lstm) == lstm.window_ == 6
+    assert isinstance(online(lstm), LSTMOnline)
     assert isinstance(online(EKF(strut_noise_grid=(1.0,)).fit(train)), EKFOnline)  # a filter serves its own state
 
 
@@ -33,3 +35,18 @@ def test_context_samples_must_be_positive():
 
     with pytest.raises(ValueError, match="context_samples must be >= 1"):
         context_samples(Forgetful())
+
+
+def test_an_estimator_without_its_own_server_is_served_by_predict_on_its_buffer(small_frames):
+    """A plug-in without ``_online`` gets :class:`BufferedOnline`: ``predict`` on the run's last rows."""
+    train, val = small_frames
+
+    class Plugin(StaticLoad):  # a subclass that only has predict: no _online of its own
+        _online = None
+
+    est = Plugin().fit(train)
+    server = online(est)
+    assert isinstance(server, BufferedOnline)
+    rows = val.head(5)
+    got = np.stack([server.update(r)[0] for r in rows.to_dict("records")])
+    np.testing.assert_array_equal(got, est.predict(rows).mean)
