@@ -6,7 +6,9 @@
   on a shared machine the wall time includes waiting for a core, the CPU time does not.
 * Latency: one new sample at a time through :func:`estimators.online.online` (the estimator's own
   online server where it has one, e.g. DBPnet keeps x_{t-1} itself), the rows given as dicts as a
-  data logger would hand them over; the median and the 99th percentile over ``latency_rows`` rows.
+  data logger would hand them over; the median and the 99th percentile over ``latency_rows`` rows,
+  of the wall time and of the thread's CPU time (``time.thread_time``: on a shared machine the wall
+  time's tail is mostly waiting for a core, the CPU time's is the server's own).
 
 ``bench perf`` calls :func:`measure_inference`; training time and memory are measured there.
 """
@@ -25,7 +27,7 @@ from estimators.training import torch_threads
 
 
 def measure_inference(estimator: Estimator, frames: pd.DataFrame, threads: int = 1, max_rows: int = 20000,
-                      repeats: int = 3, latency_rows: int = 200) -> dict[str, Any]:
+                      repeats: int = 3, latency_rows: int = 500) -> dict[str, Any]:
     """Batched us/sample (wall and CPU) and single-sample latency (s) of a fitted estimator on ``frames``."""
     if len(frames) < 2:
         raise ValueError(f"measure_inference: need at least 2 rows, got {len(frames)}")
@@ -41,12 +43,14 @@ def measure_inference(estimator: Estimator, frames: pd.DataFrame, threads: int =
         server = online(estimator)
         records = frames.iloc[:latency_rows].to_dict("records")
         server.update(records[0])
-        latencies = []
+        latencies, cpu = [], []
         for record in records[1:]:
-            t0 = time.perf_counter()
+            c0, t0 = time.thread_time(), time.perf_counter()
             server.update(record)
             latencies.append(time.perf_counter() - t0)
+            cpu.append(time.thread_time() - c0)
     n = len(rows)
     return {"inference_us_per_sample": 1e6 * best_wall / n, "inference_cpu_us_per_sample": 1e6 * best_cpu / n,
             "inference_samples": n, "inference_threads": threads, "latency_s": float(np.median(latencies)),
-            "latency_p99_s": float(np.percentile(latencies, 99))}
+            "latency_p99_s": float(np.percentile(latencies, 99)), "latency_cpu_s": float(np.median(cpu)),
+            "latency_cpu_p99_s": float(np.percentile(cpu, 99)), "latency_samples": len(latencies)}

@@ -214,6 +214,27 @@ def anti_alias(rate_hz: float, config: SensorConfig) -> tuple[np.ndarray, dict[s
     return sos, info
 
 
+FILTER_BLOCK_VALUES = 1 << 22  # samples per sosfiltfilt call (32 MiB of float64): a few copies of it bound the memory
+
+
+def _filter_decimate(sos: np.ndarray, step: int, channels: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """Every channel zero-phase filtered, then every ``step``-th sample: blocks of channels per
+    ``sosfiltfilt`` call along the time axis (the same numbers as one call per channel, bit for bit,
+    without the per-call set-up; a long run goes a channel or a few at a time)."""
+    names = list(channels)
+    if not names:
+        return {}
+    length = len(np.asarray(channels[names[0]]))
+    block = max(1, FILTER_BLOCK_VALUES // max(length, 1))
+    out: dict[str, np.ndarray] = {}
+    for start in range(0, len(names), block):
+        part = names[start:start + block]
+        stacked = np.stack([np.asarray(channels[n], dtype=float) for n in part])
+        filtered = sosfiltfilt(sos, stacked, axis=-1)[:, ::step]
+        out.update((n, filtered[i].copy()) for i, n in enumerate(part))
+    return out
+
+
 def sample(raw: RawRun, vehicle: Vehicle, config: SensorConfig = SensorConfig()) -> SampledRun:
     """Filter, decimate and corrupt one raw 1 kHz run into the output-rate columns (module docstring)."""
     time = np.asarray(raw.time_s, dtype=float)
@@ -228,8 +249,7 @@ def sample(raw: RawRun, vehicle: Vehicle, config: SensorConfig = SensorConfig())
     if len(time) <= 3 * (2 * len(sos) + 1):
         raise ValueError(f"run {raw.scenario_name}/{raw.vehicle_name}/{raw.seed}: time_s: {len(time)} samples is too short to filter")
     meas, tru = measurands(raw, vehicle), truth(raw)
-    # One channel at a time: memory stays at a few copies of one channel, even for long runs.
-    by_name = {n: sosfiltfilt(sos, np.asarray(x, dtype=float))[::step] for n, x in {**meas, **tru}.items()}
+    by_name = _filter_decimate(sos, step, {**meas, **tru})
     out: dict[str, np.ndarray] = {TIME_KEY: time[::step].copy()}
     for name in meas:
         clean = by_name[name]

@@ -1,7 +1,9 @@
 """Run one scenario: a pure function of (vehicle, scenario, seed) -> :class:`RawRun` at 1 kHz.
 
 The model is compiled from the vehicle schema and the static wheel loads come from a settle of the
-same model on a flat road (both once per process and vehicle), then the car starts rolling at the entry speed on the run's road. The
+same model on a flat road to rest (``Simulator.settle`` to ``SETTLE_VELOCITY_TOL`` and
+``SETTLE_ACCELERATION_TOL``, at most ``SETTLE_S``); both once per process and vehicle content (a
+worker keeps them across its runs: :func:`cache_info`), then the car starts rolling at the entry speed on the run's road. The
 driver runs every 10 physics steps (100 Hz) and holds its controls in between;
 ``Simulator.step_recording`` fills preallocated buffers (sensors, tire truth, qpos, qvel).
 
@@ -38,7 +40,9 @@ from suspension_sim.simulator import T_FZ, TIRE_COLUMNS, DivergedRunError, Simul
 from suspension_sim.vehicle import Vehicle
 
 ROLLOVER_TILT_RAD = math.radians(60.0)
-SETTLE_S = 2.0
+SETTLE_S = 2.0  # the longest settle; a car at rest earlier stops there
+SETTLE_VELOCITY_TOL = 5e-4  # m/s, rad/s: every |qvel| below it ...
+SETTLE_ACCELERATION_TOL = 5e-3  # m/s^2, rad/s^2: ... and every |qacc| (static loads within 2e-4 of a 2 s settle)
 STATIC_LOAD_TOLERANCE = 0.01  # |sum of the static tire loads - m g| / (m g)
 SPIN_SLIP_RAD = math.radians(30.0)  # body slip beyond which a run counts as spun
 SPIN_MIN_SPEED_M_PER_S = 5.0  # body slip is only meaningful while the car moves
@@ -57,10 +61,16 @@ def _road(spec: RoadSpec) -> Road:
     return Road(spec)
 
 
+def cache_info() -> dict[str, dict[str, int]]:
+    """Hits, misses and size of this process's caches: compiled vehicles (with their static loads) and roads."""
+    return {name: {"hits": i.hits, "misses": i.misses, "size": i.currsize}
+            for name, i in (("vehicles", compiled_vehicle.cache_info()), ("roads", _road.cache_info()))}
+
+
 def static_wheel_loads_N(vehicle: Vehicle, model: mujoco.MjModel) -> np.ndarray:
-    """Tire loads (fl, fr, rl, rr) of the car standing braked on a flat road after ``SETTLE_S``."""
+    """Tire loads (fl, fr, rl, rr) of the car standing braked on a flat road, settled to rest (module docstring)."""
     sim = Simulator(vehicle, RoadSpec(iso_class=None), model)
-    sim.settle(SETTLE_S)
+    sim.settle(SETTLE_S, SETTLE_VELOCITY_TOL, SETTLE_ACCELERATION_TOL)
     fz = sim.tire_state[:, T_FZ].copy()
     warnings = raised_warnings(sim.data)
     if warnings:

@@ -75,6 +75,14 @@ def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.einsum("...i,...i->...", a, b)
 
 
+def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a x b`` over the last axis (broadcast): the products and differences of ``np.cross``, bit for bit,
+    without its axis shuffling (the one-sample SLLM calls it thousands of times)."""
+    a1, a2, a3 = a[..., 0], a[..., 1], a[..., 2]
+    b1, b2, b3 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a2 * b3 - a3 * b2, a3 * b1 - a1 * b3, a1 * b2 - a2 * b1], -1)
+
+
 def unit(v: np.ndarray) -> np.ndarray:
     return v / np.linalg.norm(v, axis=-1, keepdims=True)
 
@@ -97,7 +105,7 @@ def rotate_about(o: np.ndarray, u: np.ndarray, p: np.ndarray, t: np.ndarray | fl
     """``p`` turned by ``t`` about the axis through ``o`` along unit ``u`` (Rodrigues, on vectors)."""
     r = p - o
     t = np.asarray(t, dtype=float)[..., None]
-    return o + r * np.cos(t) + np.cross(u, r) * np.sin(t) + u * _dot(u, r)[..., None] * (1.0 - np.cos(t))
+    return o + r * np.cos(t) + cross3(u, r) * np.sin(t) + u * _dot(u, r)[..., None] * (1.0 - np.cos(t))
 
 
 def _rssr_abc(o: np.ndarray, u: np.ndarray, p0: np.ndarray, q: np.ndarray, l: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -105,7 +113,7 @@ def _rssr_abc(o: np.ndarray, u: np.ndarray, p0: np.ndarray, q: np.ndarray, l: fl
     r_par = _dot(r, u)[..., None] * u
     r_perp = r - r_par
     w = o + r_par - q
-    a = 2.0 * _dot(w, np.cross(u, r_perp))
+    a = 2.0 * _dot(w, cross3(u, r_perp))
     b = 2.0 * _dot(w, r_perp)
     c = _dot(w, w) + _dot(r_perp, r_perp) - l * l
     return a, b, c

@@ -39,6 +39,8 @@ from suspension_sim.road import Road, RoadSpec, road_query
 from suspension_sim.tire import magic_formula, mf_forces, params_array
 from suspension_sim.vehicle import Vehicle
 
+SETTLE_CHECK_S = 0.05  # how often Simulator.settle checks for rest
+
 # Columns of the per-tire truth array (Simulator.tire_state), SI units.
 TIRE_COLUMNS = ("fz_N", "fx_N", "fy_N", "mz_Nm", "kappa", "alpha_rad", "contact_x_m", "contact_y_m",
                 "contact_z_m", "deflection_m", "vx_m_per_s", "vy_m_per_s", "omega_rad_per_s", "coilover_force_N",
@@ -431,11 +433,35 @@ class Simulator:
             sensors[k] = sensordata
             tires[k] = truth
 
-    def settle(self, duration_s: float = 3.0) -> None:
-        """Stand still, brakes on, until the suspension comes to rest (static equilibrium)."""
+    def settle(self, duration_s: float = 3.0, velocity_tol: float | None = None, acceleration_tol: float | None = None) -> float:
+        """Stand still, brakes on, until the suspension comes to rest (static equilibrium); the time it took (s).
+
+        Without tolerances for ``duration_s``. With them until :meth:`at_rest` (checked every
+        ``SETTLE_CHECK_S``), at most ``duration_s``: a car that is not at rest by then stands as it
+        would after the fixed time.
+        """
         self.set_controls(Controls(brake_torque_Nm=self.vehicle.brakes.max_torque_Nm))
-        self.step(int(round(duration_s / self.dt)))
+        total = int(round(duration_s / self.dt))
+        if velocity_tol is None and acceleration_tol is None:
+            self.step(total)
+            done = total
+        else:
+            chunk, done = max(1, int(round(SETTLE_CHECK_S / self.dt))), 0
+            while done < total:
+                n = min(chunk, total - done)
+                self.step(n)
+                done += n
+                if self.at_rest(velocity_tol, acceleration_tol):
+                    break
         self.set_controls(Controls())
+        return done * self.dt
+
+    def at_rest(self, velocity_tol: float | None, acceleration_tol: float | None) -> bool:
+        """Every generalised velocity ``|qvel|`` (m/s, rad/s) and acceleration ``|qacc|`` of the last step within
+        its tolerance (None: not checked)."""
+        d = self.data
+        return ((velocity_tol is None or float(np.abs(d.qvel).max()) < velocity_tol)
+                and (acceleration_tol is None or float(np.abs(d.qacc).max()) < acceleration_tol))
 
     def hold_chassis(self, hold: bool) -> None:
         """Weld the chassis to the world where it stands (for rig tests such as the wheel rate)."""

@@ -318,3 +318,25 @@ def test_realism_skidpad(vehicle):
                                           f"{side}_p95_ay_g": np.percentile(steady, 95)})
         assert 1.2 <= steady.mean() <= 1.7
         assert 1.1 <= np.percentile(steady, 5) and np.percentile(steady, 95) <= 1.8
+
+
+def test_a_process_compiles_and_settles_each_vehicle_once_and_builds_each_road_once():
+    """The per-process caches (:func:`scenarios.runner.cache_info`): a second run of a vehicle reuses its compiled
+    model and static loads, a second vehicle on the same seed reuses the road; keyed by content."""
+    import dataclasses
+
+    from scenarios import runner
+
+    runner.compiled_vehicle.cache_clear()
+    runner._road.cache_clear()
+    compact = load_vehicle("compact")
+    simulate(compact, "highway", 0, duration_s=0.05)
+    assert runner.cache_info()["vehicles"] == {"hits": 0, "misses": 1, "size": 1}
+    simulate(compact, "highway", 1, duration_s=0.05)
+    simulate(load_vehicle("compact"), "highway", 0, duration_s=0.05)  # equal content, another object
+    info = runner.cache_info()
+    assert info["vehicles"] == {"hits": 2, "misses": 1, "size": 1}
+    assert info["roads"]["misses"] == 2 and info["roads"]["hits"] == 1
+    heavier = dataclasses.replace(compact, chassis=dataclasses.replace(compact.chassis, sprung_mass_kg=compact.chassis.sprung_mass_kg + 50.0))
+    simulate(heavier, "highway", 0, duration_s=0.05)  # another content: compiled and settled anew
+    assert runner.cache_info()["vehicles"]["misses"] == 2

@@ -182,3 +182,23 @@ def test_pulls_away_from_standstill_and_stops_again(family):
     sim.step(3000)
     assert abs(sim.speed_m_per_s) < 0.01
     assert np.all(np.isfinite(sim.tire_state))
+
+
+@pytest.mark.parametrize("name", ["compact", "fs_car"])
+def test_settle_to_tolerance_comes_to_rest_with_the_static_loads_of_the_fixed_settle(name):
+    """Settling until every |qvel| and |qacc| is within tolerance stops early, at rest, and gives the tire
+    loads of the fixed 2 s settle within 0.1 %; they carry the car's weight."""
+    from scenarios.runner import SETTLE_ACCELERATION_TOL, SETTLE_S, SETTLE_VELOCITY_TOL
+    from suspension_sim.vehicle import load_vehicle
+
+    vehicle = load_vehicle(name)
+    fixed = Simulator(vehicle, RoadSpec(iso_class=None))
+    assert fixed.settle(SETTLE_S) == pytest.approx(SETTLE_S)
+    settled = Simulator(vehicle, RoadSpec(iso_class=None))
+    t = settled.settle(SETTLE_S, SETTLE_VELOCITY_TOL, SETTLE_ACCELERATION_TOL)
+    assert 0.0 < t < SETTLE_S and settled.at_rest(SETTLE_VELOCITY_TOL, SETTLE_ACCELERATION_TOL)
+    assert np.abs(settled.data.qvel).max() < SETTLE_VELOCITY_TOL
+    assert not Simulator(vehicle, RoadSpec(iso_class=None)).at_rest(SETTLE_VELOCITY_TOL, SETTLE_ACCELERATION_TOL)  # design pose: not at rest
+    fz, fz_fixed = settled.tire_state[:, T_FZ], fixed.tire_state[:, T_FZ]
+    np.testing.assert_allclose(fz, fz_fixed, rtol=1e-3)
+    assert fz.sum() == pytest.approx(settled.total_mass_kg * GRAVITY_M_PER_S2, rel=0.01)

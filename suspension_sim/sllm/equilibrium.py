@@ -42,6 +42,8 @@ from typing import Any
 
 import numpy as np
 
+from suspension_sim.kinematics import cross3
+
 Array = Any  # numpy.ndarray or torch.Tensor, (N, 3) or (N,)
 
 
@@ -119,13 +121,8 @@ def map_arrays(obj: Any, fn: Any) -> Any:
 
 
 def cross(a: Array, b: Array, xp: ModuleType) -> Array:
-    """``a x b`` over the last axis (same shapes). numpy: written out, the same products as ``np.cross``
-    without its axis shuffling (most of the one-sample SLLM's time)."""
-    if xp is not np:
-        return xp.linalg.cross(a, b)
-    a1, a2, a3 = a[..., 0], a[..., 1], a[..., 2]
-    b1, b2, b3 = b[..., 0], b[..., 1], b[..., 2]
-    return np.stack([a2 * b3 - a3 * b2, a3 * b1 - a1 * b3, a1 * b2 - a2 * b1], -1)
+    """``a x b`` over the last axis (same shapes); numpy through :func:`~suspension_sim.kinematics.cross3`."""
+    return cross3(a, b) if xp is np else xp.linalg.cross(a, b)
 
 
 def dot(a: Array, b: Array) -> Array:

@@ -34,6 +34,7 @@ from typing import Any
 
 import numpy as np
 
+from suspension_sim.kinematics import cross3
 from suspension_sim.mjcf import CORNERS
 from suspension_sim.sllm.equilibrium import CornerGeometry, CornerLoads, cross, dot, map_arrays, solve, unit
 from suspension_sim.sllm.model import VehicleModel, vehicle_model
@@ -60,7 +61,7 @@ def _contact_normal(vm: VehicleModel, poses: dict[str, Any]) -> np.ndarray:
     for c, cm in vm.corners.items():
         wc = cm.geometry_points(poses[c])["wheel_center"]
         pts[c] = wc + cm.axle_offset - np.array([0.0, 0.0, cm.loaded_radius])
-    n = np.cross(pts["fr"] - pts["rl"], pts["fl"] - pts["rr"])
+    n = cross3(pts["fr"] - pts["rl"], pts["fl"] - pts["rr"])
     return n / np.linalg.norm(n, axis=-1, keepdims=True)
 
 
