@@ -13,9 +13,12 @@ Per estimator (trained on the preset's ``emergency`` training split, under the p
   (:mod:`benchmark.speed_estimators`).
 
 Then the simulator (full vehicle vs bare ``mj_step``, real-time factor:
-:func:`suspension_sim.perf.measure`) and dataset generation (simulated seconds per wall second:
-:func:`datagen.generate.measure_throughput`). The 1-minute load average is recorded: on a
-shared machine wall times include waiting for a core.
+:func:`suspension_sim.perf.measure`) and dataset generation (:func:`measure_generation`): the
+preset's ``emergency`` runs of its vehicles at ``GENERATION_DURATIONS_S`` on one worker, their
+efficiency (simulated s per worker CPU s over the full-step rate of the same vehicles measured
+here, :func:`datagen.generate.generation_efficiency`), and the wall-clock rate on
+``SCALING_WORKERS`` local processes and Ray workers against one worker. The 1-minute load average
+is recorded: on a shared machine wall times include waiting for a core.
 """
 
 from __future__ import annotations
@@ -37,9 +40,12 @@ from benchmark.data import ensure_dataset
 from benchmark.presets import SCENARIOS, TITLES, Preset, candidates
 from benchmark.run import VERSIONED, estimator_config
 from benchmark.splits import make_split
+from datagen.generate import GenerateError
 from suspension_sim.provenance import versions
 
 PERF_SCENARIO = "emergency"
+GENERATION_DURATIONS_S = (20.0, 5.0)  # run lengths of the efficiency figures (issue 17: >= 0.8 and >= 0.6)
+SCALING_WORKERS = 2
 RSS_SAMPLE_S = 0.005
 _PAGE = os.sysconf("SC_PAGE_SIZE")
 
@@ -84,9 +90,8 @@ def measure_training(name: str, preset: Preset, train: pd.DataFrame, val: pd.Dat
 def measure_all(names: list[str], preset: Preset, vehicle: str, cache: Path, log: Callable[[str], None]) -> dict[str, Any]:
     """Every measurement of ``bench perf`` as one JSON-able dict."""
     from benchmark.speed_estimators import measure_inference
-    from datagen.generate import default_workers, measure_throughput
     from suspension_sim.perf import measure
-    from suspension_sim.vehicle import load_vehicle
+    from suspension_sim.vehicle import load_vehicle, vehicle_names
 
     load_average = os.getloadavg()[0]
     dataset = ensure_dataset(preset.data_spec(SCENARIOS[PERF_SCENARIO]), cache, preset.workers, log)
@@ -100,35 +105,72 @@ def measure_all(names: list[str], preset: Preset, vehicle: str, cache: Path, log
         rows.append({"estimator": name, **training, **measure_inference(est, test)})
     log(f"timing the simulator ({vehicle})")
     sim = measure(load_vehicle(vehicle)).to_dict()
-    workers = preset.workers or default_workers()
-    vehicles = "all" if preset.vehicles is None else ",".join(preset.vehicles)
-    log(f"timing dataset generation ({PERF_SCENARIO}, {vehicles}, {workers} workers)")
-    gen = measure_throughput(PERF_SCENARIO, vehicles=vehicles, seeds=1, workers=workers, duration_s=preset.duration_s)
-    generation = {"group": PERF_SCENARIO, "vehicles": vehicles, "duration_s": preset.duration_s, **gen.to_dict()}
+    generation = measure_generation(preset.vehicles or tuple(vehicle_names()), log)
     return {"preset": preset.name, "scenario": PERF_SCENARIO, "dataset": dataset.config_hash, "train_samples": len(train),
             "test_samples": len(test), "estimators": rows, "simulator": sim, "generation": generation,
             "process_max_rss_MiB": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
             "load_average_start": load_average, "versions": versions(VERSIONED, interpreter=True)}
 
 
+def measure_generation(vehicles: tuple[str, ...], log: Callable[[str], None], durations_s: tuple[float, ...] = GENERATION_DURATIONS_S,
+                       workers: int = SCALING_WORKERS) -> dict[str, Any]:
+    """Generation efficiency per run length (one worker) and the wall-clock scaling to ``workers`` processes and Ray workers.
+
+    One seed of every ``emergency`` manoeuvre per vehicle; the full-step rates (per CPU second) are measured
+    here first. Scaling: simulated s per wall s on ``workers`` workers over one worker, on the longest runs;
+    Ray is started before its timing (its workers start within it, as the pool's processes do)."""
+    from datagen.generate import generation_efficiency, measure_throughput, ray_session, step_rates
+
+    selection = ",".join(vehicles)
+    log(f"timing the full step of {selection}")
+    rates = step_rates(vehicles)
+    runs: dict[str, Any] = {}
+    for duration in durations_s:
+        log(f"timing dataset generation ({PERF_SCENARIO}, {selection}, {duration:g} s runs, 1 worker)")
+        tp = measure_throughput(PERF_SCENARIO, vehicles=selection, seeds=1, workers=1, duration_s=duration)
+        runs[f"{duration:g}"] = {**tp.to_dict(), "duration_s": duration, "efficiency": generation_efficiency(tp.result, rates)}
+    longest = max(durations_s)
+    one = runs[f"{longest:g}"]["sim_s_per_wall_s"]
+    log(f"timing dataset generation on {workers} processes ({longest:g} s runs)")
+    pool = measure_throughput(PERF_SCENARIO, vehicles=selection, seeds=1, workers=workers, duration_s=longest)
+    scaling: dict[str, Any] = {"workers": workers, "duration_s": longest, "one_worker_sim_s_per_wall_s": one,
+                               "process": {**pool.to_dict(), "speedup": pool.sim_s_per_wall_s / one}}
+    log(f"timing dataset generation on {workers} Ray workers ({longest:g} s runs)")
+    try:
+        with ray_session(None, workers):
+            ray = measure_throughput(PERF_SCENARIO, vehicles=selection, seeds=1, workers=workers, executor="ray", duration_s=longest)
+        scaling["ray"] = {**ray.to_dict(), "speedup": ray.sim_s_per_wall_s / one}
+    except GenerateError as exc:  # no ray extra, or Ray cannot start here
+        scaling["ray"] = {"error": str(exc)}
+    return {"group": PERF_SCENARIO, "vehicles": selection, "full_steps_per_cpu_s": rates, "runs": runs, "scaling": scaling}
+
+
 def tables(result: dict[str, Any]) -> list[Table]:
     est = Table("Method", "Train. time (s)", "Train. CPU (s)", "Train. memory (MiB)", "Inf. time (µs/sample)",
-                "Inf. CPU (µs/sample)", "Latency (ms, median / p99)",
+                "Inf. CPU (µs/sample)", "Latency (ms, median / p99)", "Latency CPU (ms, median / p99)",
                 title=f"Running time and memory ({result['preset']} preset, {result['train_samples']} training samples, "
                       f"load average {result['load_average_start']:.1f})")
     for r in result["estimators"]:
         est.add_row(TITLES.get(r["estimator"], r["estimator"]), f"{r['train_s']:.2f}", f"{r['train_cpu_s']:.2f}",
                     f"{r['train_peak_rss_MiB']:.1f}", f"{r['inference_us_per_sample']:.2f}", f"{r['inference_cpu_us_per_sample']:.2f}",
-                    f"{1e3 * r['latency_s']:.3f} / {1e3 * r['latency_p99_s']:.3f}")
+                    f"{1e3 * r['latency_s']:.3f} / {1e3 * r['latency_p99_s']:.3f}",
+                    f"{1e3 * r['latency_cpu_s']:.3f} / {1e3 * r['latency_cpu_p99_s']:.3f}")
     s = result["simulator"]
     sim = Table("vehicle", "full (steps/s)", "bare mj_step (steps/s)", "ratio", "real-time factor", title="Simulator")
     sim.add_row(s["vehicle"], f"{s['full_steps_per_s']:,.0f}", f"{s['bare_steps_per_s']:,.0f}", f"{s['ratio']:.2f}",
                 f"{s['real_time_factor']:.1f}x")
     g = result["generation"]
-    gen = Table("group", "vehicles", "workers", "runs", "simulated (s)", "wall (s)", "sim-s per wall-s", "sim-s per worker CPU-s",
-                "load average", title="Dataset generation")
-    gen.add_row(g["group"], g["vehicles"], str(g["workers"]), str(g["runs"]), f"{g['simulated_s']:.1f}", f"{g['wall_s']:.1f}",
-                f"{g['sim_s_per_wall_s']:.2f}", f"{g['sim_s_per_worker_cpu_s']:.2f}", f"{g['load_average']:.1f}")
+    gen = Table("runs of", "workers", "runs", "simulated (s)", "wall (s)", "sim-s per wall-s", "sim-s per run CPU-s",
+                "efficiency", "speedup", "load average",
+                title=f"Dataset generation ({g['group']}: {g['vehicles']}; efficiency: sim-s per run CPU-s over the full step's "
+                      "steps per CPU-s / 1000)")
+    rows = [(f"{d} s", r, f"{r['efficiency']:.2f}", "") for d, r in g["runs"].items()]
+    sc = g["scaling"]
+    rows += [(f"{sc['duration_s']:g} s, {kind}", sc[kind], "", f"{sc[kind]['speedup']:.2f}x") for kind in ("process", "ray")
+             if "speedup" in sc.get(kind, {})]
+    for label, r, eff, speedup in rows:
+        gen.add_row(label, str(r["workers"]), str(r["runs"]), f"{r['simulated_s']:.1f}", f"{r['wall_s']:.1f}", f"{r['sim_s_per_wall_s']:.2f}",
+                    f"{r['sim_s_per_run_cpu_s']:.2f}", eff, speedup, f"{r['load_average']:.1f}")
     for table in (est, sim, gen):  # the row names (first column) are never cut or wrapped
         first = table.columns[0]
         first.no_wrap, first.min_width = True, max(len(str(c)) for c in [first.header, *first.cells])

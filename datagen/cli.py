@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import typer
 from rich.console import Console
@@ -15,6 +16,9 @@ from rich.table import Table
 
 from datagen.choices import OneOf, add_version_option, fail, option
 from suspension_sim.vehicle import VehicleFileError, load_vehicle, vehicle_names
+
+if TYPE_CHECKING:
+    from datagen.generate import GenerateResult
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, help="MuJoCo full-vehicle simulator with ground-truth wheel loads.")
 tire_app = typer.Typer(add_completion=False, no_args_is_help=True, help="Tire files: show one, convert between TOML and .tir.")
@@ -230,7 +234,9 @@ def generate(group: str = option(..., "--group", names=GROUP, help="Scenario gro
              ray_address: str = typer.Option(None, "--ray-address", help="Ray cluster address (default: start a local Ray)."),
              duration: float = typer.Option(None, "--duration", help="Override every run's duration (s)."),
              as_json: bool = typer.Option(False, "--json", help="Print the result (counts, throughput, every run's manifest entry) "
-                                          "as JSON on stdout; progress and failures go to stderr.")) -> None:
+                                          "as JSON on stdout; progress and failures go to stderr."),
+             efficiency: bool = typer.Option(False, "--efficiency", help="Then time the full step of the generated vehicles here and "
+                                             "report simulated s per worker CPU s over it (1: nothing but stepping).")) -> None:
     """Simulate runs into hive-partitioned Parquet files plus _manifest.json and a data card _DATACARD.md; a rerun finishes what is missing."""
     from rich.progress import (
         BarColumn,
@@ -269,13 +275,28 @@ def generate(group: str = option(..., "--group", names=GROUP, help="Scenario gro
         raise
     if bar.live.is_started:
         bar.stop()
+    speed = _efficiency(result, vehicles) if efficiency else {}
     if as_json:
         typer.echo(result.summary(), err=True)
         typer.echo(json.dumps({"root": str(result.root), "runs": result.runs, "generated": result.generated, "skipped": result.skipped,
                                "simulated_s": result.simulated_s, "wall_s": result.wall_s, "sim_s_per_wall_s": result.sim_s_per_wall_s,
+                               "run_cpu_s": result.run_cpu_s, "sim_s_per_run_cpu_s": result.sim_s_per_run_cpu_s, **speed,
                                "entries": list(result.entries)}, indent=2, default=str))
         return
     typer.echo(result.summary())
+    if speed:
+        rates = ", ".join(f"{v} {r:,.0f}" for v, r in speed["full_steps_per_s"].items())
+        typer.echo(f"generation efficiency {speed['efficiency']:.2f} (full step, steps/s: {rates})")
+
+
+def _efficiency(result: GenerateResult, vehicles: str) -> dict[str, Any]:
+    """``--efficiency``: the full-step rates of the generated vehicles and :func:`datagen.generate.generation_efficiency`."""
+    from datagen.generate import ALL, generation_efficiency, step_rates
+
+    generated = {v for v, _ in result.simulated_s_by_vehicle}
+    refs = vehicle_names() if vehicles == ALL else [v.strip() for v in vehicles.split(",") if v.strip()]
+    rates = {name: rate for name, rate in step_rates([r for r in refs if Path(r).stem in generated]).items() if name in generated}
+    return {"full_steps_per_s": rates, "efficiency": generation_efficiency(result, rates)}
 
 
 @app.command()

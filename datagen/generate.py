@@ -128,6 +128,8 @@ class GenerateResult:
     skipped: int
     simulated_s: float  # simulated seconds of the runs generated now
     wall_s: float
+    run_cpu_s: float = 0.0  # CPU seconds the workers spent in these runs (:func:`timed_run_task`)
+    simulated_s_by_vehicle: tuple[tuple[str, float], ...] = ()  # of the runs generated now
 
     @property
     def runs(self) -> int:
@@ -137,9 +139,14 @@ class GenerateResult:
     def sim_s_per_wall_s(self) -> float:
         return self.simulated_s / self.wall_s if self.wall_s > 0 else math.nan
 
+    @property
+    def sim_s_per_run_cpu_s(self) -> float:
+        return self.simulated_s / self.run_cpu_s if self.run_cpu_s > 0 else math.nan
+
     def summary(self) -> str:
         return (f"{self.runs} runs ({self.generated} generated, {self.skipped} up to date), {self.simulated_s:.1f} simulated s, "
-                f"{self.wall_s:.1f} wall s, {self.sim_s_per_wall_s:.1f} simulated s per wall s")
+                f"{self.wall_s:.1f} wall s, {self.sim_s_per_wall_s:.1f} simulated s per wall s, "
+                f"{self.sim_s_per_run_cpu_s:.1f} per worker CPU s")
 
 
 def run_task(task: RunTask) -> dict[str, Any]:
@@ -157,6 +164,19 @@ def run_task(task: RunTask) -> dict[str, Any]:
             "scenario": task.scenario, "vehicle": task.vehicle, "seed": task.seed, "rows": sampled.rows,
             "simulated_s": len(raw.time_s) / RAW_RATE_HZ, "rolled_over": bool(raw.rolled_over), "spun": spin["spun"],
             "sha256": sha256_file(path), "config_sha256": task.config_sha256, "vehicle_sha256": task.vehicle_sha256}
+
+
+RUN_CPU_KEY = "_run_cpu_s"  # on what timed_run_task returns; taken off before the entry goes into the manifest
+
+
+def timed_run_task(task: RunTask) -> dict[str, Any]:
+    """:func:`run_task` and the CPU seconds this worker spent on it (``RUN_CPU_KEY``): what the executors run.
+
+    What a worker builds once (the compiled vehicle and its settle, roads, numba kernels, imports
+    made by the first run) counts in the runs that build it; the interpreter's start does not."""
+    c0 = time.process_time()
+    entry = run_task(task)
+    return {**entry, RUN_CPU_KEY: time.process_time() - c0}
 
 
 # ---------------------------------------------------------------------------------------------
@@ -369,7 +389,7 @@ def process_map(fn: Callable[[T], Any], tasks: list[T], workers: int, order: Cal
 
 def _run_process(tasks: list[RunTask], workers: int) -> Iterator[tuple[RunTask, dict[str, Any] | BaseException]]:
     """The runs on a local process pool (:func:`process_map`); a failed run yields its exception."""
-    yield from process_map(run_task, tasks, workers, order=lambda task: task.run_id)
+    yield from process_map(timed_run_task, tasks, workers, order=lambda task: task.run_id)
 
 
 @contextmanager
@@ -423,7 +443,7 @@ def ray_map(ray: Any, fn: Callable[[T], Any], tasks: list[T], limit: int | None 
 def _run_ray(tasks: list[RunTask], workers: int, address: str | None) -> Iterator[tuple[RunTask, dict[str, Any] | BaseException]]:
     """The same run function as Ray tasks (one CPU each); starts a local Ray unless one is running."""
     with ray_session(address, workers) as ray:
-        yield from ray_map(ray, run_task, tasks)
+        yield from ray_map(ray, timed_run_task, tasks)
 
 
 def default_workers() -> int:
@@ -489,7 +509,8 @@ def _generate_locked(tasks: list[RunTask], root: Path, start: float, executor: s
                 progress(done, total, entries[t.run_id], True)
         else:
             todo.append(t)
-    skipped, simulated = done, 0.0
+    skipped, simulated, run_cpu = done, 0.0, 0.0
+    by_vehicle: dict[str, float] = {}
     failures: list[str] = []
     n = workers or default_workers()
     runner = iter(()) if not todo else _run_ray(todo, n, ray_address) if executor == "ray" else _run_process(todo, n)
@@ -505,6 +526,8 @@ def _generate_locked(tasks: list[RunTask], root: Path, start: float, executor: s
                 if progress is not None:
                     progress(done, total, {"run_id": task.run_id, "error": failures[-1]}, False)
                 continue
+            run_cpu += entry.pop(RUN_CPU_KEY, 0.0)
+            by_vehicle[task.vehicle] = by_vehicle.get(task.vehicle, 0.0) + entry["simulated_s"]
             entries[entry["run_id"]] = entry
             simulated += entry["simulated_s"]
             if progress is not None:
@@ -520,7 +543,8 @@ def _generate_locked(tasks: list[RunTask], root: Path, start: float, executor: s
     if failures:
         raise RunsFailedError(failures, total)
     planned = tuple(entries[t.run_id] for t in sorted(tasks, key=lambda t: t.run_id))
-    return GenerateResult(root, planned, total - skipped, skipped, simulated, time.perf_counter() - start)
+    return GenerateResult(root, planned, total - skipped, skipped, simulated, time.perf_counter() - start, run_cpu,
+                          tuple(sorted(by_vehicle.items())))
 
 
 @dataclass(frozen=True)
@@ -544,7 +568,7 @@ class Throughput:
         r = self.result
         return {"runs": r.runs, "simulated_s": r.simulated_s, "wall_s": r.wall_s, "sim_s_per_wall_s": self.sim_s_per_wall_s,
                 "workers": self.workers, "worker_cpu_s": self.worker_cpu_s, "sim_s_per_worker_cpu_s": self.sim_s_per_worker_cpu_s,
-                "load_average": self.load_average}
+                "run_cpu_s": r.run_cpu_s, "sim_s_per_run_cpu_s": r.sim_s_per_run_cpu_s, "load_average": self.load_average}
 
 
 def measure_throughput(group: str = "emergency", vehicles: str = ALL, seeds: int = 1, workers: int = 2,
@@ -560,6 +584,25 @@ def measure_throughput(group: str = "emergency", vehicles: str = ALL, seeds: int
     cpu1 = resource.getrusage(resource.RUSAGE_CHILDREN)
     cpu = (cpu1.ru_utime - cpu0.ru_utime) + (cpu1.ru_stime - cpu0.ru_stime)
     return Throughput(result, workers, cpu if executor == "process" else math.nan, load)
+
+
+def step_rates(vehicles: list[str] | tuple[str, ...], steps: int = 3000, repeats: int = 3) -> dict[str, float]:
+    """Full-step rate (steps per CPU s of this process, :func:`suspension_sim.perf.measure`) of each vehicle (names
+    or files), keyed by vehicle name: per CPU second like the workers' run CPU, so a busy machine cancels out."""
+    from suspension_sim.perf import measure
+
+    loaded = [load_vehicle(v) for v in vehicles]
+    return {v.name: measure(v, steps=steps, repeats=repeats).full_steps_per_cpu_s for v in loaded}
+
+
+def generation_efficiency(result: GenerateResult, full_steps_per_s: dict[str, float]) -> float:
+    """Simulated s per worker CPU s over the full-step rate (steps per CPU s / 1000, :func:`step_rates`) of the same vehicles: the CPU the
+    runs' steps alone take (simulated s x 1000 / steps/s per vehicle) over the CPU the runs took. 1: generation
+    costs nothing beyond the physics step; 0.5: as much again goes to building, driving, sensors and writing."""
+    if result.run_cpu_s <= 0 or not result.simulated_s_by_vehicle:
+        return math.nan
+    stepping = sum(sim_s * RAW_RATE_HZ / full_steps_per_s[v] for v, sim_s in result.simulated_s_by_vehicle)
+    return stepping / result.run_cpu_s
 
 
 def _one_line(exc: BaseException) -> str:

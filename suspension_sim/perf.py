@@ -1,7 +1,9 @@
 """Simulator speed: full vehicle (tires, road, coil-overs, sensor recording) against bare ``mj_step``.
 
 Both run in one process on one core, on the same model and a class C road at 20 m/s, so the
-ratio isolates the cost of the force elements and the recording.
+ratio isolates the cost of the force elements and the recording. Rates are per wall second (what a
+user waits for) and per CPU second of this process (``*_per_cpu_s``: on a shared machine the wall
+rate includes waiting for a core, the CPU rate does not; the generation efficiency divides by it).
 """
 
 from __future__ import annotations
@@ -24,6 +26,8 @@ class PerfResult:
     bare_steps_per_s: float
     ratio: float
     real_time_factor: float
+    full_steps_per_cpu_s: float = float("nan")
+    bare_steps_per_cpu_s: float = float("nan")
 
     def to_dict(self) -> dict[str, float | str]:
         return dict(self.__dict__)
@@ -36,17 +40,19 @@ def measure(vehicle: Vehicle, steps: int = 5000, repeats: int = 3) -> PerfResult
     sim.step(10)  # compile and warm up
     sensors = np.empty((steps, sim.model.nsensordata))
     tires = np.empty((steps,) + sim.tire_state.shape)
-    full, bare = [], []
+    full, bare, full_cpu, bare_cpu = [], [], [], []
     m, d = sim.model, sim.data
     for _ in range(repeats):
         sim.reset(speed_m_per_s=20.0)
-        t0 = time.perf_counter()
+        c0, t0 = time.process_time(), time.perf_counter()
         sim.step_recording(steps, sensors, tires)
         full.append(steps / (time.perf_counter() - t0))
+        full_cpu.append(steps / max(time.process_time() - c0, 1e-9))
         sim.reset(speed_m_per_s=20.0)
-        t0 = time.perf_counter()
+        c0, t0 = time.process_time(), time.perf_counter()
         for _ in range(steps):
             mujoco.mj_step(m, d)
         bare.append(steps / (time.perf_counter() - t0))
+        bare_cpu.append(steps / max(time.process_time() - c0, 1e-9))
     f, b = max(full), max(bare)
-    return PerfResult(vehicle.name, f, b, f / b, f * sim.dt)
+    return PerfResult(vehicle.name, f, b, f / b, f * sim.dt, max(full_cpu), max(bare_cpu))

@@ -233,3 +233,17 @@ def test_an_older_format_root_is_one_line_and_left_alone(tmp_path):
                                             r"the partition keys inside the files\); this version writes format 3: generate into a new folder"):
         generate(**SELECTION, out=root, workers=1)
     assert sorted(p.name for p in root.iterdir()) == [OLD_MANIFEST]
+
+
+def test_generation_counts_the_workers_run_cpu_and_keeps_it_out_of_the_manifest(tmp_path):
+    """The workers report the CPU seconds of each run; the result sums them per generation (the efficiency's
+    denominator), the manifest never sees them; the efficiency is the stepping CPU over the run CPU."""
+    from datagen.generate import RUN_CPU_KEY, generation_efficiency
+
+    result = generate("emergency", SCENARIO, "compact", 1, tmp_path / "ds", workers=1, duration_s=0.5)
+    assert result.run_cpu_s > 0.0 and result.simulated_s_by_vehicle == (("compact", 0.5),)
+    assert result.sim_s_per_run_cpu_s == pytest.approx(0.5 / result.run_cpu_s)
+    text = (tmp_path / "ds" / MANIFEST).read_text()
+    assert RUN_CPU_KEY not in text and all(RUN_CPU_KEY not in e for e in result.entries)
+    rate = 20_000.0  # steps per CPU s: 0.5 simulated s are 500 steps, 0.025 CPU s of stepping alone
+    assert generation_efficiency(result, {"compact": rate}) == pytest.approx(500 / rate / result.run_cpu_s)
