@@ -23,6 +23,7 @@ is recorded: on a shared machine wall times include waiting for a core.
 
 from __future__ import annotations
 
+import math
 import os
 import resource
 import threading
@@ -128,7 +129,8 @@ def measure_generation(vehicles: tuple[str, ...], log: Callable[[str], None], du
     for duration in durations_s:
         log(f"timing dataset generation ({PERF_SCENARIO}, {selection}, {duration:g} s runs, 1 worker)")
         tp = measure_throughput(PERF_SCENARIO, vehicles=selection, seeds=1, workers=1, duration_s=duration)
-        runs[f"{duration:g}"] = {**tp.to_dict(), "duration_s": duration, "efficiency": generation_efficiency(tp.result, rates)}
+        efficiency = generation_efficiency(tp.result, rates)
+        runs[f"{duration:g}"] = {**tp.to_dict(), "duration_s": duration, "efficiency": None if math.isnan(efficiency) else efficiency}
     longest = max(durations_s)
     one = runs[f"{longest:g}"]["sim_s_per_wall_s"]
     log(f"timing dataset generation on {workers} processes ({longest:g} s runs)")
@@ -156,15 +158,16 @@ def tables(result: dict[str, Any]) -> list[Table]:
                     f"{1e3 * r['latency_s']:.3f} / {1e3 * r['latency_p99_s']:.3f}",
                     f"{1e3 * r['latency_cpu_s']:.3f} / {1e3 * r['latency_cpu_p99_s']:.3f}")
     s = result["simulator"]
-    sim = Table("vehicle", "full (steps/s)", "bare mj_step (steps/s)", "ratio", "real-time factor", title="Simulator")
+    sim = Table("vehicle", "full (steps/s)", "bare mj_step (steps/s)", "ratio", "real-time factor", "full (steps/CPU-s)",
+                "bare (steps/CPU-s)", title="Simulator")
     sim.add_row(s["vehicle"], f"{s['full_steps_per_s']:,.0f}", f"{s['bare_steps_per_s']:,.0f}", f"{s['ratio']:.2f}",
-                f"{s['real_time_factor']:.1f}x")
+                f"{s['real_time_factor']:.1f}x", f"{s['full_steps_per_cpu_s']:,.0f}", f"{s['bare_steps_per_cpu_s']:,.0f}")
     g = result["generation"]
     gen = Table("runs of", "workers", "runs", "simulated (s)", "wall (s)", "sim-s per wall-s", "sim-s per run CPU-s",
                 "efficiency", "speedup", "load average",
                 title=f"Dataset generation ({g['group']}: {g['vehicles']}; efficiency: sim-s per run CPU-s over the full step's "
                       "steps per CPU-s / 1000)")
-    rows = [(f"{d} s", r, f"{r['efficiency']:.2f}", "") for d, r in g["runs"].items()]
+    rows = [(f"{d} s", r, "-" if r["efficiency"] is None else f"{r['efficiency']:.2f}", "") for d, r in g["runs"].items()]
     sc = g["scaling"]
     rows += [(f"{sc['duration_s']:g} s, {kind}", sc[kind], "", f"{sc[kind]['speedup']:.2f}x") for kind in ("process", "ray")
              if "speedup" in sc.get(kind, {})]

@@ -564,11 +564,13 @@ class Throughput:
     def sim_s_per_worker_cpu_s(self) -> float:
         return self.result.simulated_s / self.worker_cpu_s if self.worker_cpu_s > 0 else math.nan
 
-    def to_dict(self) -> dict[str, float | int]:
+    def to_dict(self) -> dict[str, float | int | None]:
+        """JSON-ready: a figure that was not measured (the worker CPU on Ray) is None."""
         r = self.result
-        return {"runs": r.runs, "simulated_s": r.simulated_s, "wall_s": r.wall_s, "sim_s_per_wall_s": self.sim_s_per_wall_s,
-                "workers": self.workers, "worker_cpu_s": self.worker_cpu_s, "sim_s_per_worker_cpu_s": self.sim_s_per_worker_cpu_s,
-                "run_cpu_s": r.run_cpu_s, "sim_s_per_run_cpu_s": r.sim_s_per_run_cpu_s, "load_average": self.load_average}
+        out = {"runs": r.runs, "simulated_s": r.simulated_s, "wall_s": r.wall_s, "sim_s_per_wall_s": self.sim_s_per_wall_s,
+               "workers": self.workers, "worker_cpu_s": self.worker_cpu_s, "sim_s_per_worker_cpu_s": self.sim_s_per_worker_cpu_s,
+               "run_cpu_s": r.run_cpu_s, "sim_s_per_run_cpu_s": r.sim_s_per_run_cpu_s, "load_average": self.load_average}
+        return {k: None if isinstance(v, float) and math.isnan(v) else v for k, v in out.items()}
 
 
 def measure_throughput(group: str = "emergency", vehicles: str = ALL, seeds: int = 1, workers: int = 2,
