@@ -265,9 +265,10 @@ def plan(group: str, scenario: str | None = None, vehicles: str | list[str] = AL
         raise GenerateError(f"vehicles: {lost!r} is not meant for any selected scenario ({', '.join(in_group)})")
     if not tasks:
         raise GenerateError(f"group: no scenario of {group!r} matches the selection")
-    # Longest runs first, so the pool does not wait on one long run at the end.
+    # Longest runs first, so the pool does not wait on one long run at the end; the runs of one road (scenario and
+    # seed: every vehicle drives the same one) one after the other, so a worker's road cache holds it for the next.
     durations = {n: duration_s or registry.get(n).duration_s for n in in_group}
-    return sorted(tasks, key=lambda t: (-durations[t.scenario], t.run_id))
+    return sorted(tasks, key=lambda t: (-durations[t.scenario], t.scenario, t.seed, t.run_id))
 
 
 # ---------------------------------------------------------------------------------------------

@@ -247,3 +247,15 @@ def test_generation_counts_the_workers_run_cpu_and_keeps_it_out_of_the_manifest(
     assert RUN_CPU_KEY not in text and all(RUN_CPU_KEY not in e for e in result.entries)
     rate = 20_000.0  # steps per CPU s: 0.5 simulated s are 500 steps, 0.025 CPU s of stepping alone
     assert generation_efficiency(result, {"compact": rate}) == pytest.approx(500 / rate / result.run_cpu_s)
+
+
+def test_the_plan_puts_the_runs_of_one_road_together_longest_first():
+    """Runs of one (scenario, seed) share a road: planned one after the other, so a worker's road cache keeps it."""
+    from datagen.generate import plan
+
+    tasks = plan("emergency", vehicles="compact,city_car", seeds=3, out="unused")
+    durations = [registry.get(t.scenario).duration_s for t in tasks]
+    assert durations == sorted(durations, reverse=True)
+    roads = [(t.scenario, t.seed) for t in tasks]
+    assert all(roads.index(r) == i or roads[i - 1] == r for i, r in enumerate(roads))  # each road's runs contiguous
+    assert len(tasks) == len(set(t.run_id for t in tasks)) == 5 * 2 * 3
