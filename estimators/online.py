@@ -13,6 +13,13 @@ x_{t-1}), an estimator's own ``context_samples`` attribute where it declares one
 window). A stateful filter whose estimate depends on the whole past (the EKF) provides its own
 :class:`OnlineEstimator` through an ``_online()`` method instead.
 
+``BufferedOnline`` builds a DataFrame and runs the batch pipeline per sample (milliseconds); every
+built-in estimator serves through its own ``_online()`` without one: :class:`RowReader` reads the
+row's inputs into a preallocated buffer, :class:`NetOnline` runs a network on the standardised
+x_t, x_{t-1} in inference mode (PINN, A-PINN; B-PINN with its S weight sets drawn once), the LSTM
+shifts a per-run window, the SLLM solves the one sample in numpy, the static estimator looks up a
+table.
+
 Every ``update`` checks its sample first: a non-finite input (NaN or inf in a sensor channel or the
 time) raises :class:`NonFiniteInputError`, one line naming the run, the column and the time, and
 the sample is not used. The run's state is left as it was, so the caller may drop the sample and go
