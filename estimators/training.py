@@ -34,7 +34,7 @@ from torch import nn
 from estimators.base import Estimator, EstimatorConfig, Prediction, ProgressFn, TrainingProgress
 from estimators.bayes import BayesMLP
 from estimators.features import Inputs, InputSpec, Standardizer, make_inputs
-from estimators.online import NetForward, NetOnline
+from estimators.online import BufferedOnline, NetForward, NetOnline, context_samples
 from estimators.physics import PhysicsFn, physics_loads
 
 PREDICT_CHUNK_ROWS = 1024  # rows per forward pass in predict: (S, rows, width) activations near the L2 cache
@@ -253,8 +253,11 @@ class PhysicsInformedEstimator(Estimator):
         mean = torch.cat(means).numpy() if means else np.zeros((0, 4))
         return mean, torch.cat(stds).numpy() if stds else None
 
-    def _online(self) -> NetOnline:
-        """One row at a time, no DataFrame (:class:`estimators.online.NetOnline`) through :meth:`_online_forward`."""
+    def _online(self) -> NetOnline | BufferedOnline:
+        """One row at a time, no DataFrame (:class:`estimators.online.NetOnline`) through :meth:`_online_forward`;
+        a subclass with a ``predict`` of its own is served by that (:class:`estimators.online.BufferedOnline`)."""
+        if type(self).predict is not PhysicsInformedEstimator.predict:
+            return BufferedOnline(self, context_samples(self))
         return NetOnline(self, self._online_forward(), InputSpec().columns)
 
     def _online_forward(self) -> NetForward:

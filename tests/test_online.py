@@ -50,3 +50,26 @@ def test_an_estimator_without_its_own_server_is_served_by_predict_on_its_buffer(
     rows = val.head(5)
     got = np.stack([server.update(r)[0] for r in rows.to_dict("records")])
     np.testing.assert_array_equal(got, est.predict(rows).mean)
+
+
+def test_a_network_subclass_with_its_own_predict_is_served_by_that_predict(small_frames):
+    """The fast network server reproduces the base ``predict``; a subclass that changes ``predict`` gets the
+    buffered server, so ``online()`` still gives what its ``predict`` gives."""
+    from estimators.online import NetOnline
+    from estimators.pinn import PINN
+
+    class Shifted(PINN):
+        name = "shifted_pinn"
+
+        def predict(self, frames):
+            pred = super().predict(frames)
+            return type(pred)(pred.mean + 100.0)
+
+    train, val = small_frames
+    config = {"max_epochs": 1, "hidden": (8,)}
+    assert isinstance(online(PINN(**config).fit(train)), NetOnline)
+    est = Shifted(**config).fit(train)
+    server = online(est)
+    assert isinstance(server, BufferedOnline)
+    rows = val.head(5)
+    np.testing.assert_allclose(np.stack([server.update(r)[0] for r in rows.to_dict("records")]), est.predict(rows).mean, rtol=1e-9)
