@@ -214,7 +214,8 @@ def anti_alias(rate_hz: float, config: SensorConfig) -> tuple[np.ndarray, dict[s
     return sos, info
 
 
-FILTER_BLOCK_VALUES = 1 << 22  # samples per sosfiltfilt call (32 MiB of float64): a few copies of it bound the memory
+FILTER_BLOCK_CHANNELS = 8  # channels per sosfiltfilt call: fastest measured (2x one per call on 5 s runs, 1.45x on 20 s)
+FILTER_BLOCK_VALUES = 1 << 22  # at most this many samples per call (32 MiB of float64): a few copies of it bound the memory
 
 
 def _filter_decimate(sos: np.ndarray, step: int, channels: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
@@ -225,7 +226,7 @@ def _filter_decimate(sos: np.ndarray, step: int, channels: dict[str, np.ndarray]
     if not names:
         return {}
     length = len(np.asarray(channels[names[0]]))
-    block = max(1, FILTER_BLOCK_VALUES // max(length, 1))
+    block = max(1, min(FILTER_BLOCK_CHANNELS, FILTER_BLOCK_VALUES // max(length, 1)))
     out: dict[str, np.ndarray] = {}
     for start in range(0, len(names), block):
         part = names[start:start + block]

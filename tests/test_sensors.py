@@ -196,3 +196,17 @@ def test_bad_config_names_the_field():
     with pytest.raises(ValueError, match=r"^sensors\.rate_hz: 30 does not divide 1000 Hz; valid:"):
         SensorConfig(rate_hz=30)
     assert column("fl_strut_force_N").channel == "strut_force"
+
+
+def test_blocks_of_channels_filter_bit_for_bit_as_one_channel_at_a_time():
+    """The anti-alias filter runs on blocks of channels (one ``sosfiltfilt`` call each); the data set's numbers are
+    those of one call per channel, bit for bit, across block boundaries."""
+    from datagen.sensors import FILTER_BLOCK_CHANNELS, _filter_decimate, anti_alias
+
+    sos, info = anti_alias(100.0, SensorConfig())
+    rng = np.random.default_rng(0)
+    channels = {f"c{i}": rng.normal(size=3001).cumsum() for i in range(2 * FILTER_BLOCK_CHANNELS + 3)}
+    got = _filter_decimate(sos, info["decimation"], channels)
+    assert list(got) == list(channels)
+    for name, x in channels.items():
+        np.testing.assert_array_equal(got[name], sosfiltfilt(sos, x)[::info["decimation"]])
