@@ -42,6 +42,8 @@ from typing import Any
 
 import numpy as np
 
+from suspension_sim.kinematics import cross3
+
 Array = Any  # numpy.ndarray or torch.Tensor, (N, 3) or (N,)
 
 
@@ -119,8 +121,8 @@ def map_arrays(obj: Any, fn: Any) -> Any:
 
 
 def cross(a: Array, b: Array, xp: ModuleType) -> Array:
-    """``a x b`` over the last axis (same shapes)."""
-    return xp.linalg.cross(a, b)
+    """``a x b`` over the last axis (same shapes); numpy through :func:`~suspension_sim.kinematics.cross3`."""
+    return cross3(a, b) if xp is np else xp.linalg.cross(a, b)
 
 
 def dot(a: Array, b: Array) -> Array:
