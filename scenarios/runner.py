@@ -43,7 +43,7 @@ from suspension_sim.simulator import T_ABS, T_ESC, T_FZ, TIRE_COLUMNS, DivergedR
 from suspension_sim.vehicle import Vehicle
 
 ROLLOVER_TILT_RAD = math.radians(60.0)
-SETTLE_S = 2.0  # the longest settle; a car at rest earlier stops there
+SETTLE_S = 3.0  # the longest settle; a car at rest earlier stops there (a compliant car: about 2.5 s)
 SETTLE_VELOCITY_TOL = 5e-4  # m/s, rad/s: every |qvel| below it ...
 SETTLE_ACCELERATION_TOL = 5e-3  # m/s^2, rad/s^2: ... and every |qacc| (static loads within 2e-4 of a 2 s settle)
 SETTLE_TRIES = 6  # settles of SETTLE_S, at most, until the loads carry the weight within SETTLED (a laden instance settles slower)
