@@ -103,13 +103,14 @@ PRESETS: dict[str, Preset] = {p.name: p for p in (
 )}
 
 TITLES = {"static": "Static load", "sllm": "SLLM", "ekf": "EKF", "lstm": "LSTM", "bpinn": "B-PINN",
-          "apinn": "A-PINN", "pinn": "PINN", "dbpnet": "DBPnet"}
+          "apinn": "A-PINN", "pinn": "PINN", "dbpnet": "DBPnet", "sllm-residual": "SLLM + residual NN"}
 
 ABLATION = (
     Candidate("dbpnet-no-physics-loss", "dbpnet", "w/o Physics Loss", (("physics_loss", False),)),
     Candidate("dbpnet-no-bayesian", "dbpnet", "w/o Bayesian", (("bayesian", False),)),
     Candidate("dbpnet-no-dpc", "dbpnet", "w/o DPC", (("dpc", False),)),
     Candidate("dbpnet", "dbpnet", "Full Model"),
+    Candidate("sllm-residual", "sllm-residual", "SLLM + residual NN (grey-box reference)"),
 )
 
 

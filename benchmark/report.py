@@ -8,6 +8,7 @@ prediction error (N)".
 
 from __future__ import annotations
 
+import json
 import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -411,6 +412,90 @@ def scenario_plots(layout: Layout, ctx: Context, scenario_title: str, seed: int,
     return out
 
 
+def fit_records(layout: Layout, ctx: Context, seeds: Sequence[int]) -> list[dict[str, Any]]:
+    """Every finished pair's fit record (:class:`estimators.base.FitRecord` as a dict: learning curve, stop reason;
+    None for estimators without epochs), read from its record file, in table order."""
+    out = []
+    for label, title in ctx.titles.items():
+        for seed in seeds:
+            path = layout.pair(label, seed, ".json")
+            if path.is_file():
+                out.append({"label": label, "title": title, "seed": int(seed), "fit_record": json.loads(path.read_text()).get("fit_record")})
+    return out
+
+
+def learning_curves_figure(title: str, records: Sequence[Mapping[str, Any]]) -> Figure:
+    """One panel per learned estimator: validation RMSE (solid) and training-subset RMSE (dashed) per epoch, one
+    colour per seed, the kept epoch marked; a panel whose fit a time cap stopped is titled in red."""
+    by_title: dict[str, list[Mapping[str, Any]]] = {}
+    for r in records:
+        if r["fit_record"] is not None:
+            by_title.setdefault(r["title"], []).append(r)
+    cols = min(3, max(1, len(by_title)))
+    rows = max(1, -(-len(by_title) // cols))
+    fig = Figure(figsize=(5.0 * cols, 3.6 * rows), layout="constrained")
+    axes = fig.subplots(rows, cols, squeeze=False)
+    for ax in axes.flat[len(by_title):]:
+        ax.set_visible(False)
+    for ax, (name, pairs) in zip(axes.flat, by_title.items()):
+        capped = False
+        for j, pair in enumerate(pairs):
+            rec = pair["fit_record"]
+            epochs = np.arange(1, rec["epochs"] + 1)
+            val = np.array([np.nan if v is None else v for v in rec["val_rmse_N"]], float)
+            trn = np.array([np.nan if v is None else v for v in rec["train_rmse_N"]], float)
+            ax.plot(epochs, val, color=_color(j), lw=1.3, label=f"seed {pair['seed']}: {rec['stop_reason']}")
+            ax.plot(epochs, trn, color=_color(j), lw=0.9, ls="--")
+            best = rec["best_epoch"]
+            if np.isfinite(val[best - 1]):
+                ax.plot([best], [val[best - 1]], "o", color=_color(j), ms=5)
+            capped |= rec["stop_reason"] == "time_cap"
+        ax.set_yscale("log")
+        ax.set_xlabel("epoch")
+        ax.set_ylabel("RMSE (N)")
+        ax.set_title(name + (": stopped by the time cap" if capped else ""), fontsize=10, color="tab:red" if capped else "black")
+        ax.grid(alpha=0.3, which="both")
+        ax.legend(fontsize=7)
+    fig.suptitle(f"{title}: solid validation, dashed training subset; dot: the epoch whose weights were kept")
+    return fig
+
+
+def learning_curve_plots(layout: Layout, scenario_title: str, records: Sequence[Mapping[str, Any]]) -> list[tuple[str, Path]]:
+    """The learning-curve plot of one scenario's pairs (none when no pair trained by epochs)."""
+    if not any(r["fit_record"] is not None for r in records):
+        return []
+    path = _save(learning_curves_figure(f"Learning curves, {scenario_title}", records), layout.plots / "learning_curves.png", 100)
+    return [("Learning curves: RMSE per epoch, validation and training subset", path)]
+
+
+def time_cap_warning(summaries: Sequence[Mapping[str, Any]]) -> list[str]:
+    """A bold line naming every pair whose fit the wall-clock cap stopped (none: no line)."""
+    capped = [f"{s['scenario']['title']}: {r['title']} seed {r['seed']} (epoch {r['fit_record']['epochs']} of "
+              f"{r['fit_record']['max_epochs']})" for s in summaries for r in s.get("training", ())
+              if r["fit_record"] is not None and r["fit_record"]["stop_reason"] == "time_cap"]
+    if not capped:
+        return []
+    return [f"**Warning: the wall-clock cap (max_minutes) stopped {len(capped)} fit{'s' if len(capped) > 1 else ''} before "
+            f"convergence or the epoch budget: {'; '.join(capped)}. Those results depend on the machine's speed and load "
+            "and are not reproducible; rerun with a larger max_minutes or on a quieter machine.**", ""]
+
+
+def training_table(ctx: Context, summaries: Sequence[Mapping[str, Any]]) -> list[str]:
+    """Markdown lines: per learned pair the epochs, the kept epoch, its validation RMSE, the stop reason and the fit time."""
+    rows = [(s["scenario"]["title"], r) for s in summaries for r in s.get("training", ()) if r["fit_record"] is not None]
+    if not rows:
+        return []
+    lines = ["## Training", "", "| Scenario | Method | seed | epochs | kept epoch | val RMSE (N) | stop | fit (s) |",
+             "| --- | --- | ---: | ---: | ---: | ---: | --- | ---: |"]
+    for scenario, r in rows:
+        rec = r["fit_record"]
+        val = rec["val_rmse_N"][rec["best_epoch"] - 1] if rec["epochs"] else None
+        stop = f"**{rec['stop_reason']}**" if rec["stop_reason"] == "time_cap" else rec["stop_reason"]
+        lines.append(f"| {scenario} | {ctx.titles.get(r['label'], r['title'])} | {r['seed']} | {rec['epochs']} / {rec['max_epochs']} | "
+                     f"{rec['best_epoch']} | {'n/a' if val is None else f'{val:.3f}'} | {stop} | {rec['wall_s']:.1f} |")
+    return lines + [""]
+
+
 def summary_metrics(results: pd.DataFrame) -> list[dict[str, Any]]:
     """Every aggregated metric (mean, std over seeds with ddof = 1, seeds) as JSON-ready rows."""
     agg = aggregate(results)
@@ -434,6 +519,7 @@ def markdown(ctx: Context, preset: str, split: str, seeds: Sequence[int], result
             lines.append(f"  - {spun['count']} runs spun out (body slip beyond 30 deg), "
                          + (f"kept: {spun['train']} train, {spun['val']} val, {spun['test']} test" if spun["kept"] else "left out"))
     lines += [f"- versions: {', '.join(f'{k} {v}' for k, v in summaries[0]['versions'].items() if k != 'platform')}", ""]
+    lines += time_cap_warning(summaries)
     lines += [to_markdown(t) for t in tables(results, ctx)]
     lines += ["Note: the **bold** value is the best and the <u>underlined</u> one the second best.", "",
               "## Definitions", "", DEFINITIONS, "", "## Timing", "",
@@ -442,6 +528,7 @@ def markdown(ctx: Context, preset: str, split: str, seeds: Sequence[int], result
         for p in s["timing"]["pairs"]:
             lines.append(f"| {s['scenario']['title']} | {ctx.titles[p['label']]} | {p['seed']} | {p['fit_s']:.2f} | "
                          f"{1e6 * p['predict_s'] / max(1, p['test_samples']):.2f} | {'yes' if p['reused'] else 'no'} |")
+    lines += ["", *training_table(ctx, summaries)]
     if plots:
         lines += ["", "## Plots", ""] + [f"![{caption}]({Path(path).as_posix()})" for caption, path in plots]
     return "\n".join(lines) + "\n"

@@ -3,7 +3,9 @@
 Each finished (estimator, seed) pair is stored at once under ``pairs/``: its results rows
 (``.parquet``), its predictions over the most severe window and its errors (``.npz``), then a JSON
 record with a fingerprint of everything it depends on (dataset content, split membership,
-estimator and its full config) and the SHA-256 of the pair's files, written last; its model goes to
+estimator and its full config), the estimator's ``fit_record`` (learning curve per epoch and stop
+reason ``converged``/``epoch_budget``/``time_cap``, :class:`estimators.base.FitRecord`; null for
+estimators without epochs) and the SHA-256 of the pair's files, written last; its model goes to
 ``models/``. A rerun reuses every pair whose record is present with the same fingerprint and whose
 files still have their checksums, unless ``force``; a damaged pair is trained again.
 
@@ -12,8 +14,9 @@ local pool of spawned processes with one thread each, or as Ray tasks (a local R
 ``ray_address`` whose nodes have the package and see the dataset cache and the output folder). A worker gets a
 :class:`PairTask` (names and paths), reads its frames from the cache, trains and writes its own files exactly as
 here; the parent holds the lock, checks which pairs to reuse, logs what the workers report and assembles the
-tables in the serial order. Every pair is seeded by its own config and budgets are epoch-bound (a preset's
-minute cap aside), so the results table does not depend on the executor. The generation takes the same
+tables in the serial order. Every pair is seeded by its own config, budgets are epoch-bound and every fit runs
+on its config's torch thread count, so the results table does not depend on the executor (a pair stopped by
+its wall-clock cap aside: the report warns about those). The generation takes the same
 executor and worker count.
 
 The output folder is checked writable and locked (:func:`suspension_sim.fileio.exclusive_lock`)
@@ -238,6 +241,8 @@ def run_scenario(config: RunConfig, scenario: BenchScenario, layout: res.Layout,
     parts = report.breakdown(layout, context(config), config.seeds)
     plots = [(caption, path.relative_to(layout.root))
              for caption, path in report.scenario_plots(layout, context(config), scenario.title, min(config.seeds), parts)]
+    training = report.fit_records(layout, context(config), config.seeds)
+    plots += [(caption, path.relative_to(layout.root)) for caption, path in report.learning_curve_plots(layout, scenario.title, training)]
     summary = {**_header(config), "scenario": dataclasses.asdict(scenario),
                "dataset": {"config_hash": dataset.config_hash, "content_hash": dataset.content_hash, "root": str(dataset.root),
                            "spec": dataclasses.asdict(dataset.spec), "runs": len(dataset.runs),
@@ -249,7 +254,7 @@ def run_scenario(config: RunConfig, scenario: BenchScenario, layout: res.Layout,
                "timing": {"dataset_s": dataset_s, "pairs": [dataclasses.asdict(p) for p in pairs],
                           "total_s": time.perf_counter() - started, "load_average_start": load_average,
                           "executor": config.executor, "workers": config.workers, "ray_address": config.ray_address},
-               "metrics": report.summary_metrics(table), **({} if parts is None else parts.to_dict()),
+               "metrics": report.summary_metrics(table), **({} if parts is None else parts.to_dict()), "training": training,
                "recording": None,
                "plots": [[caption, path.as_posix()] for caption, path in plots]}
     res.write_json(summary, layout.summary)
@@ -370,12 +375,24 @@ def run_pair(task: PairTask, data: tuple[pd.DataFrame, pd.DataFrame | None, pd.D
     sha = {name: sha256_file(files[name]) for name in ("rows", "model", "arrays")}
     res.write_json({"label": task.cand.label, "estimator": task.cand.estimator, "seed": task.seed, "fingerprint": task.fingerprint,
                     "config": task.est_config, "fit_s": fit_s, "predict_s": predict_s, "test_samples": len(test), "rmse_N": rmse,
-                    "files_sha256": sha}, files["record"])  # last: the pair counts as finished once its record is there
-    lines.append(f"{task.tag}: RMSE {rmse:.3f} N (fit {fit_s:.1f} s{'' if display is not None else f', worker {os.getpid()}'})")
+                    "fit_record": _fit_record(est), "files_sha256": sha}, files["record"])  # last: the pair counts as finished once its record is there
+    lines.append(f"{task.tag}: RMSE {rmse:.3f} N (fit {fit_s:.1f} s{_stop_note(est)}{'' if display is not None else f', worker {os.getpid()}'})")
     if display is not None:
         for line in lines:
             display.log(line)
     return table, Pair(task.cand.label, task.seed, False, fit_s, predict_s, len(test)), lines
+
+
+def _fit_record(est: estimators.Estimator) -> dict[str, Any] | None:
+    """The pair's learning curve and stop reason (:class:`estimators.base.FitRecord`), JSON-ready; None if nothing was trained by epochs."""
+    record = getattr(est, "fit_record_", None)
+    return None if record is None else record.to_dict()
+
+
+def _stop_note(est: estimators.Estimator) -> str:
+    """``, 23 epochs, converged`` for the log line of a learned estimator ('' otherwise)."""
+    record = getattr(est, "fit_record_", None)
+    return "" if record is None else f", {record.epochs} epochs, {record.stop_reason}"
 
 
 # ---------------------------------------------------------------------------------------------

@@ -5,7 +5,8 @@ learns from dataset frames (pandas DataFrames with the columns of :mod:`datagen.
 each epoch to ``progress`` (a :class:`TrainingProgress` callback; estimators without epochs ignore
 it) and sets attributes ending in ``_``; ``predict(frames)`` returns a :class:`Prediction` with the
 four wheel loads (N, columns fl, fr, rl, rr) and, for probabilistic methods, their standard
-deviation. ``save``/``load`` round-trip a fitted estimator exactly.
+deviation. ``save``/``load`` round-trip a fitted estimator exactly. A learned estimator's ``fit``
+leaves a :class:`FitRecord` in ``fit_record_`` (learning curve, stop reason); the others have None.
 
 A model file is never unpickled: it is a ``torch.save`` of plain containers, strings and tensors
 only, read back with ``torch.load(weights_only=True)``. The estimator's name, config and the
@@ -78,10 +79,58 @@ class TrainingProgress:
     lr: float
     elapsed_s: float
     budget_s: float
-    stopped: str | None  # "early stopping", "time budget", "max epochs" on the last epoch
+    stopped: str | None  # on the last epoch: one of STOP_REASONS
 
 
 ProgressFn = Callable[[TrainingProgress], None]
+
+# Why an epoch-bound fit stopped: ``converged`` (no better validation RMSE for ``patience`` epochs; the best
+# epoch's weights are kept), ``epoch_budget`` (``max_epochs`` reached first) or ``time_cap`` (the wall-clock
+# safety net ``max_minutes`` was hit; only such a fit depends on the machine's speed and load).
+STOP_REASONS = ("converged", "epoch_budget", "time_cap")
+
+
+@dataclass(frozen=True)
+class FitRecord:
+    """How a learned estimator's fit went: the learning curve, one entry per epoch, and why it stopped.
+
+    ``train_loss`` is the epoch's mean training objective (the estimator's own loss), ``train_rmse_N``
+    and ``val_rmse_N`` the RMSE (N) of the mean prediction on a fixed subset of the training rows and
+    on the validation rows (what early stopping monitors; None without validation frames), ``lr`` the
+    learning rate at the epoch's end. ``best_epoch`` (1-based) is the epoch whose weights were kept.
+    """
+
+    stop_reason: str
+    epochs: int
+    best_epoch: int
+    max_epochs: int
+    patience: int | None  # None: no early stopping (no validation frames)
+    wall_s: float
+    train_loss: tuple[float, ...]
+    train_rmse_N: tuple[float | None, ...]
+    val_rmse_N: tuple[float | None, ...]
+    lr: tuple[float, ...]
+
+    def __post_init__(self) -> None:
+        if self.stop_reason not in STOP_REASONS:
+            raise ValueError(f"FitRecord.stop_reason: {self.stop_reason!r}, expected one of {', '.join(STOP_REASONS)}")
+        lengths = {len(self.train_loss), len(self.train_rmse_N), len(self.val_rmse_N), len(self.lr)}
+        if lengths != {self.epochs}:
+            raise ValueError(f"FitRecord: curves of lengths {sorted(lengths)} for {self.epochs} epochs")
+
+    @property
+    def best_val_rmse_N(self) -> float | None:
+        """Validation RMSE (N) of the kept weights (None without validation)."""
+        return self.val_rmse_N[self.best_epoch - 1] if self.epochs else None
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready (lists for the curves)."""
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(self).items()}
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> "FitRecord":
+        curves = ("train_loss", "train_rmse_N", "val_rmse_N", "lr")
+        return cls(**{k: tuple(data[k]) if k in curves else data[k] for k in (f.name for f in dataclasses.fields(cls))})
 
 
 @dataclass(frozen=True)
@@ -98,6 +147,7 @@ class Estimator(ABC):
     name: ClassVar[str]
     config_class: ClassVar[type[EstimatorConfig]] = EstimatorConfig
     probabilistic: ClassVar[bool] = False
+    fit_record_: FitRecord | None = None  # learned estimators set their own in ``fit``; None: nothing trained by epochs
 
     def __init__(self, config: EstimatorConfig | None = None, **overrides: Any) -> None:
         base = config if config is not None else self.config_class()

@@ -487,7 +487,7 @@ class EKF(Estimator):
             if best is None or rmse < best[0]:
                 best = (rmse, factor, mean, var)
             elapsed = time.monotonic() - start
-            stopped = "max epochs" if n == len(grid) else ("time budget" if elapsed > budget_s else None)
+            stopped = "epoch_budget" if n == len(grid) else ("time_cap" if elapsed > budget_s else None)
             if progress is not None:
                 progress(TrainingProgress(self.name, n, len(grid), math.nan, rmse, best[0], math.nan, elapsed, budget_s, stopped))
             if stopped:

@@ -9,20 +9,21 @@ never another run's samples), and maps the last hidden state to the four loads::
 
 trained with Adam on the mean squared error of the standardised loads (gradient norm clipped).
 
-Model selection: every (window W, hidden size) pair of the config's grid trains on the same
-``search_samples`` windows (at most ``search_share`` of the time budget for all pairs together); the
-pair with the lowest validation RMSE goes on from there for up to ``max_epochs`` epochs with early
-stopping on the validation RMSE (the best epoch's weights are kept), within ``max_minutes`` for the
-whole fit. An epoch is ``samples_per_epoch`` windows drawn without replacement (all of them when
+Model selection: every (window W, hidden size) pair of the config's grid trains one pass over the
+same number of windows, ``search_samples``; the pair with the lowest validation RMSE goes on from
+there for up to ``max_epochs`` epochs with early stopping on the validation RMSE after ``patience``
+epochs (the best epoch's weights are kept; :class:`estimators.training.EpochMonitor`, whose learning
+curve of these epochs is ``fit_record_``). ``max_minutes`` is a wall-clock safety net over the whole
+fit (stop reason ``time_cap``); the grid and the epochs are otherwise bound by counts, not by the
+clock, so a fit that converges or uses its epoch budget is bit-reproducible (``threads`` torch
+threads). An epoch is ``samples_per_epoch`` windows drawn without replacement (all of them when
 there are fewer). Validation frames are ``val`` when given, else every fifth training run (the last
 run when there are fewer than five; the training runs themselves when there is only one).
 """
 
 from __future__ import annotations
 
-import copy
 import math
-import time
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
@@ -32,8 +33,9 @@ import torch
 from torch import nn
 
 from datagen.schema import RUN_KEY
-from estimators.base import Estimator, EstimatorConfig, Prediction, ProgressFn, TrainingProgress, register
+from estimators.base import Estimator, EstimatorConfig, FitRecord, Prediction, ProgressFn, register
 from estimators.features import Inputs, Standardizer, make_inputs
+from estimators.training import EpochMonitor, torch_threads
 
 PREDICT_CHUNK_ROWS = 4096
 
@@ -49,11 +51,11 @@ class LSTMConfig(EstimatorConfig):
     clip_norm: float = 1.0
     samples_per_epoch: int = 50_000
     search_samples: int = 25_000  # windows each grid point trains on before the choice
-    search_share: float = 0.5  # of max_minutes: the most the grid points take together
     max_epochs: int = 30
-    max_minutes: float = 4.0
-    patience: int = 4  # epochs without a better validation RMSE before stopping
-    val_max_rows: int = 20_000  # validation subset (fixed by the seed)
+    max_minutes: float = 10.0  # wall-clock safety net (stop reason ``time_cap``); the budget is max_epochs
+    patience: int = 4  # epochs without a better validation RMSE before stopping (``converged``)
+    val_max_rows: int = 20_000  # validation subset (fixed by the seed); as many training rows for the learning curve
+    threads: int = 1  # torch threads of the fit (the result depends on the count, not on the machine's load)
 
 
 class LSTMNet(nn.Module):
@@ -71,16 +73,13 @@ class LSTMNet(nn.Module):
 
 @dataclass
 class _Trial:
-    """One grid point being trained: its network, optimiser, best validation RMSE and weights."""
+    """One grid point being trained: its network, optimiser and validation RMSE after the search pass."""
 
     window: int
     hidden: int
     net: LSTMNet
     opt: torch.optim.Optimizer
-    epochs: int = 0
-    best_rmse: float = math.inf
-    best_state: dict[str, torch.Tensor] | None = None
-    stale: int = 0
+    search_rmse: float = math.inf
 
 
 @dataclass(frozen=True)
@@ -128,11 +127,14 @@ class LSTM(Estimator):
 
     def fit(self, train: pd.DataFrame, val: pd.DataFrame | None = None, progress: ProgressFn | None = None) -> "LSTM":
         """Grid search, then train the best grid point (module docstring)."""
+        with torch_threads(self.config.threads):
+            return self._fit(train, val, progress)
+
+    def _fit(self, train: pd.DataFrame, val: pd.DataFrame | None, progress: ProgressFn | None) -> "LSTM":
         cfg = self.config
         if not cfg.windows or not cfg.hidden_sizes:
             raise ValueError("lstm: windows and hidden_sizes need at least one value each")
-        start = time.monotonic()
-        budget_s = 60.0 * cfg.max_minutes
+        monitor = EpochMonitor(cfg.max_epochs, cfg.patience, cfg.max_minutes, validation=True)
         rng = np.random.default_rng(cfg.seed)
         train, val = _validation(train, val)
         inputs = make_inputs(train, require_targets=True)
@@ -142,50 +144,29 @@ class LSTM(Estimator):
         del inputs  # x_t and x_{t-1}: the standardised copy in data is all training needs
         val_rows = np.sort(rng.permutation(len(val_data.x))[: cfg.val_max_rows])
         grid = [(w, h) for w in cfg.windows for h in cfg.hidden_sizes]
-        searching = len(grid) > 1
-        total_epochs = len(grid) * searching + cfg.max_epochs
-        done = 0
-
-        def epoch(trial: _Trial, samples: int, limit: int, deadline: float) -> str | None:
-            """Train on ``samples`` windows and validate; the reason to stop, or None."""
-            nonlocal done
-            loss = self._train_epoch(trial, data, rng, samples, deadline)
-            rmse = self._val_rmse(trial, val_data, val_rows)
-            trial.epochs += 1
-            done += 1
-            if rmse < trial.best_rmse:
-                trial.best_rmse, trial.best_state, trial.stale = rmse, copy.deepcopy(trial.net.state_dict()), 0
-            else:
-                trial.stale += 1
-            now = time.monotonic()
-            stopped = ("max epochs" if trial.epochs >= limit else "early stopping" if trial.stale >= cfg.patience
-                       else "time budget" if now >= deadline else None)
-            if progress is not None:
-                progress(TrainingProgress(self.name, done, total_epochs, loss, rmse, trial.best_rmse, cfg.lr, now - start,
-                                          budget_s, stopped))
-            return stopped
-
         trials, search = [], []
         for w, h in grid:
             trial = self._trial(w, h, data.x.shape[1])
             trials.append(trial)
-            if searching:
-                deadline = min(start + budget_s, time.monotonic() + cfg.search_share * budget_s / len(grid))
-                epoch(trial, cfg.search_samples, 1, deadline)
-                search.append({"window": w, "hidden": h, "val_rmse_N": trial.best_rmse})
-        best = min(trials, key=lambda t: t.best_rmse)
-        best.epochs = 0
-        if not searching or time.monotonic() < start + budget_s:
-            while epoch(best, cfg.samples_per_epoch, cfg.max_epochs, start + budget_s) is None:
-                pass
-        if best.best_state is None:
+            if len(grid) > 1 and not monitor.out_of_time():
+                self._train_epoch(trial, data, rng, cfg.search_samples, monitor)
+                trial.search_rmse = self._val_rmse(trial, val_data, val_rows)
+                search.append({"window": w, "hidden": h, "val_rmse_N": trial.search_rmse})
+        best = min(trials, key=lambda t: t.search_rmse)  # the first when the grid has one point
+        train_rows = np.sort(rng.permutation(len(data.x))[: cfg.val_max_rows])
+        while monitor.stop_reason is None:
+            loss, cut = self._train_epoch(best, data, rng, cfg.samples_per_epoch, monitor)
+            monitor.end_epoch(loss, self._val_rmse(best, data, train_rows), self._val_rmse(best, val_data, val_rows), cfg.lr,
+                              best.net.state_dict, cut)
+            if progress is not None:
+                progress(monitor.progress(self.name, cfg.lr))
+        if monitor.best_state is None:
             raise RuntimeError("lstm: training diverged (the validation RMSE is not finite)")
-        best.net.load_state_dict(best.best_state)
+        best.net.load_state_dict(monitor.best_state)
         self.window_, self.hidden_ = best.window, best.hidden
         self.net_ = best.net.eval()
         self.search_ = search
-        self.epochs_ = best.epochs
-        self.val_rmse_N_ = best.best_rmse
+        self.fit_record_ = monitor.record()
         return self
 
     # --- training helpers -----------------------------------------------------------------
@@ -199,8 +180,9 @@ class LSTM(Estimator):
         net = LSTMNet(n_in, hidden).to(self.device())
         return _Trial(window, hidden, net, torch.optim.Adam(net.parameters(), lr=self.config.lr))
 
-    def _train_epoch(self, trial: _Trial, data: _Data, rng: np.random.Generator, samples: int, deadline: float) -> float:
-        """One pass over ``samples`` windows drawn without replacement (stops at ``deadline``); mean loss."""
+    def _train_epoch(self, trial: _Trial, data: _Data, rng: np.random.Generator, samples: int,
+                     monitor: EpochMonitor) -> tuple[float, bool]:
+        """One pass over ``samples`` windows drawn without replacement; mean loss and whether the time cap cut it short."""
         cfg, dev = self.config, self.device()
         rows = rng.permutation(len(data.x))[:samples]
         trial.net.train()
@@ -216,10 +198,10 @@ class LSTM(Estimator):
             trial.opt.step()
             total += float(loss.detach()) * len(batch)
             count += len(batch)
-            if time.monotonic() >= deadline:
+            if monitor.out_of_time():
                 break
         trial.net.eval()
-        return total / max(count, 1)
+        return total / max(count, 1), count < len(rows)
 
     def _val_rmse(self, trial: _Trial, data: _Data, rows: np.ndarray) -> float:
         pred = self._forward(trial.net, trial.window, data, rows)
@@ -249,7 +231,7 @@ class LSTM(Estimator):
     def _state(self) -> dict[str, Any]:
         return {"window": self.window_, "hidden": self.hidden_, "net": {k: v.cpu() for k, v in self.net_.state_dict().items()},
                 "x_scaler": self.x_scaler_.state(), "y_scaler": self.y_scaler_.state(), "search": self.search_,
-                "epochs": self.epochs_, "val_rmse_N": self.val_rmse_N_}
+                "fit_record": self.fit_record_.to_dict()}
 
     def _restore(self, state: dict[str, Any]) -> None:
         self.x_scaler_ = Standardizer.from_state(state["x_scaler"])
@@ -259,8 +241,7 @@ class LSTM(Estimator):
         net.load_state_dict(state["net"])
         self.net_ = net.to(self.device()).eval()
         self.search_ = list(state["search"])
-        self.epochs_ = int(state["epochs"])
-        self.val_rmse_N_ = float(state["val_rmse_N"])
+        self.fit_record_ = FitRecord.from_dict(state["fit_record"])
 
 
 def _validation(train: pd.DataFrame, val: pd.DataFrame | None) -> tuple[pd.DataFrame, pd.DataFrame]:
