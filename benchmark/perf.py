@@ -2,7 +2,7 @@
 
 Per estimator (trained on the preset's ``emergency`` training split, under the preset's budget):
 
-* training wall time;
+* training wall time, with the epochs trained and the stop reason (:class:`estimators.base.FitRecord`);
 * training memory: the peak resident set size during ``fit`` above the one before it
   (``/proc/self/statm`` sampled every 5 ms by a thread, so torch's allocations count, which
   tracemalloc does not see, and the fit runs at full speed, which it does not under tracemalloc).
@@ -78,7 +78,10 @@ def measure_training(name: str, preset: Preset, train: pd.DataFrame, val: pd.Dat
         c0, t0 = time.process_time(), time.perf_counter()
         est.fit(train, val)
         fit_s, cpu_s = time.perf_counter() - t0, time.process_time() - c0
-    return {"train_s": fit_s, "train_cpu_s": cpu_s, "train_peak_rss_MiB": rss["peak_bytes"] / 2**20}, est
+    record = est.fit_record_  # epochs and stop reason: a training time means little without them
+    return {"train_s": fit_s, "train_cpu_s": cpu_s, "train_peak_rss_MiB": rss["peak_bytes"] / 2**20,
+            "train_epochs": None if record is None else record.epochs,
+            "stop_reason": None if record is None else record.stop_reason}, est
 
 
 def measure_all(names: list[str], preset: Preset, vehicle: str, cache: Path, log: Callable[[str], None]) -> dict[str, Any]:

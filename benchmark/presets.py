@@ -45,7 +45,12 @@ class DataSpec:
 
 @dataclass(frozen=True)
 class Budget:
-    """Training budget, passed to every estimator whose config has the field."""
+    """Training budget, passed to every estimator whose config has the field.
+
+    The budget is ``max_epochs`` (with early stopping on validation: most fits stop before it);
+    ``max_minutes`` is only a wall-clock safety net per fit, generous enough that it never binds on a
+    2-core machine: a fit it stops is recorded as ``time_cap`` and the report warns about it.
+    """
 
     max_epochs: int | None
     max_minutes: float | None
@@ -90,11 +95,11 @@ class Preset:
 PRESETS: dict[str, Preset] = {p.name: p for p in (
     Preset("smoke", "tests and CI: every estimator on a tiny dataset with tiny budgets (minutes end to end)",
            vehicles=("compact", "sports_coupe"), fs_vehicles=("fs_car",), data_seeds=3, duration_s=5.0, seeds=2,
-           budget=Budget(max_epochs=1, max_minutes=0.05), split=SplitConfig(seed=0, test_fraction=0.34, val_fraction=0.34),
+           budget=Budget(max_epochs=1, max_minutes=2.0), split=SplitConfig(seed=0, test_fraction=0.34, val_fraction=0.34),
            workers=1, overrides=(("lstm", (("windows", (10,)), ("hidden_sizes", (16,)), ("search_samples", 2000))),)),
     Preset("default", "the README quick start: one group, four vehicles, 20 s runs, short budgets (under 20 minutes on 2 cores)",
            vehicles=("city_car", "compact", "midsize_sedan", "sports_coupe"), fs_vehicles=("fs_car",), data_seeds=3,
-           duration_s=20.0, seeds=3, budget=Budget(max_epochs=40, max_minutes=1.5),
+           duration_s=20.0, seeds=3, budget=Budget(max_epochs=40, max_minutes=10.0),
            split=SplitConfig(seed=0, test_fraction=0.34, val_fraction=0.34),
            overrides=(("lstm", (("windows", (10, 20)), ("hidden_sizes", (32,)))),)),
     Preset("paper", "the paper's protocol: every vehicle, 5 training seeds, full budgets",

@@ -19,6 +19,7 @@ from benchmark import report
 from benchmark import results as res
 from benchmark.cli import app
 from benchmark.presets import PRESETS, TITLES, Budget
+from estimators.base import STOP_REASONS
 
 runner = CliRunner()
 
@@ -81,7 +82,16 @@ def test_outputs(smoke: tuple[list[str], Path, str]) -> None:
     for _, path in summary["plots"]:
         assert (out / path).is_file() and f"]({path})" in text
     assert {Path(p).name for _, p in summary["plots"]} == {"window.png", "errors.png", "rmse_by_manoeuvre.png",
-                                                           "rmse_by_lateral_acceleration.png"}
+                                                           "rmse_by_lateral_acceleration.png", "learning_curves.png"}
+    learned = {n for n in names if "max_epochs" in estimators.get(n).config_class.__dataclass_fields__}
+    records = {(r["label"], r["seed"]): r["fit_record"] for r in summary["training"]}
+    assert set(records) == {(n, s) for n in names for s in range(preset.seeds)}
+    assert {label for (label, _), r in records.items() if r is not None} == learned
+    for (label, seed), r in records.items():
+        pair = json.loads((out / "pairs" / f"{label}-seed{seed}.json").read_text())
+        assert pair["fit_record"] == r and (r is None or (r["stop_reason"] in STOP_REASONS and len(r["val_rmse_N"]) == r["epochs"]))
+    assert "## Training" in text and ("**Warning: the wall-clock cap" in text) == any(
+        r is not None and r["stop_reason"] == "time_cap" for r in records.values())
     assert "ddof = 1" in text
     rows = {(m["estimator"], m["vehicle"], m["wheel"], m["metric"]): m for m in summary["metrics"]}
     rmse = _expected_cells(table, "rmse")

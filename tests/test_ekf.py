@@ -39,6 +39,7 @@ from estimators.ekf import (
 )
 from estimators.static import StaticLoad
 from suspension_sim.kinematics import CornerKinematics
+from suspension_sim.mjcf import CORNERS
 from suspension_sim.vehicle import GRAVITY_M_PER_S2, load_vehicle
 
 NOISE = np.array([0.05, 0.2, 0.02, 1e-4, 1e-6])  # tau, sigma_F, sigma_s, sigma_x, q_x
@@ -115,7 +116,7 @@ def test_nees_and_nis_are_chi_square_on_data_from_its_own_model(models):
                     X, P = initial_state(u[k], y, M, NOISE)
                 else:
                     predict(X, P, dt, u[k - 1], u[k], M, NOISE)
-                nis[r, k] = update(X, P, u[k], y, M, NOISE, math.inf)
+                nis[r, k] = update(X, P, u[k], y, M, NOISE, math.inf, np.zeros(Y_COLS, dtype=np.int64), 0)
                 e = X - x_true
                 nees[r, k] = e @ np.linalg.solve(P, e)
         for eps, dof in ((nees, STATE), (nis, Y_COLS)):
@@ -155,6 +156,36 @@ def test_gate_rejects_a_gross_strut_outlier(fitted):
     gated_error = np.abs(ekf.predict(spiked).mean[row] - clean).max()
     loose_error = np.abs(loose.predict(spiked).mean[row] - clean).max()
     assert loose_error > 5000.0 and gated_error < 0.15 * loose_error
+
+
+def test_reacquires_the_strut_after_a_load_change_the_model_does_not_follow(fitted):
+    """An impact takes load off the most loaded wheel at its most loaded moment: a 1.5 kN step (beyond the gate),
+    3.5 kN more over 0.5 s, held 1 s, back over 1 s, in the true load and in the strut reading (through the force
+    ratio), nothing in the inputs. Without re-acquisition the filter keeps rejecting the strut and follows its
+    model, beyond the static floor's MaxError; with it the filter takes the strut again within a few samples,
+    stays within the floor and tracks as before once the event is over."""
+    ekf, train, val = fitted
+    run = val[val["run_id"] == val["run_id"].iloc[0]].reset_index(drop=True)
+    truth = run[list(TARGETS)].to_numpy()
+    static = StaticLoad().fit(train).predict(run).mean
+    t0, wheel = np.unravel_index(np.argmax((truth - static)[100:600]), (500, 4))
+    t0 += 100
+    ramp = np.concatenate([1500.0 + 3500.0 * np.linspace(0.0, 1.0, 50), np.full(100, 5000.0), np.linspace(5000.0, 0.0, 100)])
+    rows = slice(t0, t0 + len(ramp))
+    hit, hit_truth = run.copy(), truth.copy()
+    hit_truth[rows, wheel] -= ramp
+    ratio = ekf.models_[run["vehicle"].iloc[0]][wheel, M_R0]
+    strut = f"{CORNERS[wheel]}_strut_force_N"
+    hit[strut] = (hit[strut].to_numpy(np.float64) - np.pad(ramp, (t0, len(run) - t0 - len(ramp))) / ratio).astype(np.float32)
+    floor = np.abs(static - hit_truth).max()
+    never = EKF(reacquire_after=0)
+    never._restore(ekf._state())
+    assert np.abs(never.predict(hit).mean - hit_truth).max() > floor  # the failure re-acquisition removes
+    pred, clean = ekf.predict(hit), ekf.predict(run).mean
+    assert np.abs(pred.mean - hit_truth).max() <= floor
+    assert pred.std[t0 + 5, wheel] > 3.0 * pred.std[t0 - 5, wheel]  # the inflated covariance shows in the std
+    after = slice(t0 + len(ramp) + 20, t0 + len(ramp) + 120)  # from 0.2 s after the event, for 1 s
+    assert np.sqrt(np.mean((pred.mean[after] - truth[after]) ** 2)) < 1.2 * np.sqrt(np.mean((clean[after] - truth[after]) ** 2)) + 5.0
 
 
 @pytest.mark.slow

@@ -25,7 +25,7 @@ import pytest
 
 import estimators
 from datagen.schema import RUN_KEY, VEHICLE_KEY
-from estimators.base import Estimator, NotFittedError, Prediction, TrainingProgress
+from estimators.base import STOP_REASONS, Estimator, FitRecord, NotFittedError, Prediction, TrainingProgress
 from estimators.static import schema_wheel_loads_N
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
@@ -110,6 +110,9 @@ def test_fit_returns_self_and_sets_trailing_underscore_attributes(fitted):
     assert learned and all(k.endswith("_") for k in learned), sorted(learned)
     assert est.config == fitted.config_before  # fit leaves the config alone
     assert all(isinstance(r, TrainingProgress) and r.estimator == est.name for r in fitted.reports)
+    record = est.fit_record_  # learned by epochs: one progress report per epoch of the record; else None
+    assert record is None or (isinstance(record, FitRecord) and record.stop_reason in STOP_REASONS
+                              and record.epochs == len(fitted.reports) and fitted.reports[-1].stopped == record.stop_reason)
 
 
 def test_predict_gives_finite_loads_of_the_static_scale(fitted, small_frames):

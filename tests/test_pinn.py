@@ -95,19 +95,22 @@ def test_time_budget_and_progress_callback(frames, quarter_car_physics):
     train, val = frames
     reports: list[TrainingProgress] = []
     est = PINN(max_epochs=50, max_minutes=1e-6).fit(train, val, physics=quarter_car_physics, progress=reports.append)
-    assert len(reports) == 1 and reports[0].stopped == "time budget" and len(est.history_) == 1
+    assert len(reports) == 1 and reports[0].stopped == "time_cap" and est.fit_record_.epochs == 1
+    assert est.fit_record_.stop_reason == "time_cap"
     reports.clear()
-    PINN(max_epochs=3).fit(train.iloc[:1000], val, physics=quarter_car_physics, progress=reports.append)
-    assert [r.epoch for r in reports] == [1, 2, 3] and reports[-1].stopped == "max epochs"
+    est = PINN(max_epochs=3).fit(train.iloc[:1000], val, physics=quarter_car_physics, progress=reports.append)
+    assert [r.epoch for r in reports] == [1, 2, 3] and reports[-1].stopped == "epoch_budget"
+    assert est.fit_record_.stop_reason == "epoch_budget" and list(est.fit_record_.val_rmse_N) == [r.val_rmse_N for r in reports]
     assert all(r.val_rmse_N is not None and r.val_rmse_N > 0 for r in reports)
 
 
 def test_early_stopping_keeps_the_best_epoch(frames, fit_simulated, rmse):
     train, val = frames
     est = fit_simulated(PINN, train.iloc[:2000], val, max_epochs=200, patience=2, lr=0.05, seed=2)
-    history = est.history_
-    assert len(history) < 200
-    best = min(h["val_rmse_N"] for h in history)
+    record = est.fit_record_
+    assert record.stop_reason == "converged" and record.epochs == record.best_epoch + 2 < 200
+    best = min(record.val_rmse_N)
+    assert record.best_val_rmse_N == best
     assert rmse(est.predict(val).mean, val) == pytest.approx(best, rel=1e-4)
 
 
