@@ -18,6 +18,7 @@ from estimators.ekf import (
     M_R0,
     M_S,
     N_SIG_F,
+    N_SIG_S,
     STATE,
     U_AU,
     U_AX,
@@ -159,33 +160,40 @@ def test_gate_rejects_a_gross_strut_outlier(fitted):
 
 
 def test_reacquires_the_strut_after_a_load_change_the_model_does_not_follow(fitted):
-    """An impact takes load off the most loaded wheel at its most loaded moment: a 1.5 kN step (beyond the gate),
-    3.5 kN more over 0.5 s, held 1 s, back over 1 s, in the true load and in the strut reading (through the force
-    ratio), nothing in the inputs. Without re-acquisition the filter keeps rejecting the strut and follows its
-    model, beyond the static floor's MaxError; with it the filter takes the strut again within a few samples,
-    stays within the floor and tracks as before once the event is over."""
+    """An impact takes load off the most loaded wheel at its most loaded moment, in the true load and in the strut
+    reading (through the force ratio), nothing in the inputs: a step 1.5 times the gate, then a ramp to the static
+    floor's MaxError plus 1.5 kN over 0.5 s, held 1 s, back over 1 s. Without re-acquisition the filter keeps
+    rejecting the strut and follows its model, beyond the floor's MaxError; with it the filter takes the strut
+    again within a few samples, stays within the floor and tracks as before once the event is over."""
     ekf, train, val = fitted
     run = val[val["run_id"] == val["run_id"].iloc[0]].reset_index(drop=True)
+    vehicle = run["vehicle"].iloc[0]
     truth = run[list(TARGETS)].to_numpy()
     static = StaticLoad().fit(train).predict(run).mean
     t0, wheel = np.unravel_index(np.argmax((truth - static)[100:600]), (500, 4))
     t0 += 100
-    ramp = np.concatenate([1500.0 + 3500.0 * np.linspace(0.0, 1.0, 50), np.full(100, 5000.0), np.linspace(5000.0, 0.0, 100)])
-    rows = slice(t0, t0 + len(ramp))
+    clean = ekf.predict(run)
+    M, noise = ekf.models_[vehicle], ekf.noise_[vehicle]
+    dt = float(np.median(np.diff(run["time_s"])))
+    prior_var = (clean.std[t0, wheel] / ekf.std_scale_) ** 2 + process_variance(dt, M, noise)[wheel]
+    gate_N = ekf.config.gate_sigma * np.sqrt(prior_var + (noise[N_SIG_S] * M[wheel, M_S]) ** 2)  # in load units
+    total = np.abs(static - truth).max() + 1500.0
+    assert 1.5 * gate_N < 0.6 * total and total < truth[t0, wheel]  # a step the gate rejects; the load stays positive
+    ramp = np.concatenate([np.linspace(1.5 * gate_N, total, 50), np.full(100, total), np.linspace(total, 0.0, 100)])
     hit, hit_truth = run.copy(), truth.copy()
-    hit_truth[rows, wheel] -= ramp
-    ratio = ekf.models_[run["vehicle"].iloc[0]][wheel, M_R0]
+    hit_truth[t0:t0 + len(ramp), wheel] -= ramp
     strut = f"{CORNERS[wheel]}_strut_force_N"
-    hit[strut] = (hit[strut].to_numpy(np.float64) - np.pad(ramp, (t0, len(run) - t0 - len(ramp))) / ratio).astype(np.float32)
+    drop = np.pad(ramp, (t0, len(run) - t0 - len(ramp))) / M[wheel, M_R0]
+    hit[strut] = (hit[strut].to_numpy(np.float64) - drop).astype(np.float32)
     floor = np.abs(static - hit_truth).max()
     never = EKF(reacquire_after=0)
     never._restore(ekf._state())
     assert np.abs(never.predict(hit).mean - hit_truth).max() > floor  # the failure re-acquisition removes
-    pred, clean = ekf.predict(hit), ekf.predict(run).mean
+    pred = ekf.predict(hit)
     assert np.abs(pred.mean - hit_truth).max() <= floor
-    assert pred.std[t0 + 5, wheel] > 3.0 * pred.std[t0 - 5, wheel]  # the inflated covariance shows in the std
+    assert pred.std[t0 + 5, wheel] > 3.0 * clean.std[t0 + 5, wheel]  # the inflated covariance shows in the std
     after = slice(t0 + len(ramp) + 20, t0 + len(ramp) + 120)  # from 0.2 s after the event, for 1 s
-    assert np.sqrt(np.mean((pred.mean[after] - truth[after]) ** 2)) < 1.2 * np.sqrt(np.mean((clean[after] - truth[after]) ** 2)) + 5.0
+    assert np.sqrt(np.mean((pred.mean[after] - truth[after]) ** 2)) < 1.2 * np.sqrt(np.mean((clean.mean[after] - truth[after]) ** 2)) + 5.0
 
 
 @pytest.mark.slow
