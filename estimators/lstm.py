@@ -35,7 +35,7 @@ from torch import nn
 from datagen.schema import RUN_KEY
 from estimators.base import Estimator, EstimatorConfig, FitRecord, Prediction, ProgressFn, register
 from estimators.features import Inputs, Standardizer, make_inputs
-from estimators.training import EpochMonitor, torch_threads
+from estimators.training import CURVE_TRAIN_ROWS, EpochMonitor, torch_threads
 
 PREDICT_CHUNK_ROWS = 4096
 
@@ -54,7 +54,7 @@ class LSTMConfig(EstimatorConfig):
     max_epochs: int = 30
     max_minutes: float = 10.0  # wall-clock safety net (stop reason ``time_cap``); the budget is max_epochs
     patience: int = 4  # epochs without a better validation RMSE before stopping (``converged``)
-    val_max_rows: int = 20_000  # validation subset (fixed by the seed); as many training rows for the learning curve
+    val_max_rows: int = 20_000  # validation subset (fixed by the seed)
     threads: int = 1  # torch threads of the fit (the result depends on the count, not on the machine's load)
 
 
@@ -153,7 +153,7 @@ class LSTM(Estimator):
                 trial.search_rmse = self._val_rmse(trial, val_data, val_rows)
                 search.append({"window": w, "hidden": h, "val_rmse_N": trial.search_rmse})
         best = min(trials, key=lambda t: t.search_rmse)  # the first when the grid has one point
-        train_rows = np.sort(rng.permutation(len(data.x))[: cfg.val_max_rows])
+        train_rows = np.sort(rng.permutation(len(data.x))[:CURVE_TRAIN_ROWS])
         while monitor.stop_reason is None:
             loss, cut = self._train_epoch(best, data, rng, cfg.samples_per_epoch, monitor)
             monitor.end_epoch(loss, self._val_rmse(best, data, train_rows), self._val_rmse(best, val_data, val_rows), cfg.lr,

@@ -44,6 +44,7 @@ from estimators.features import Inputs, Standardizer, make_inputs
 from estimators.physics import PhysicsFn, physics_loads
 
 PREDICT_CHUNK_ROWS = 1024  # rows per forward pass in predict: (S, rows, width) activations near the L2 cache
+CURVE_TRAIN_ROWS = 5000  # training rows (fixed by the seed) of the learning curve's training RMSE: a few % of an epoch
 
 
 @contextmanager
@@ -142,7 +143,7 @@ class NetConfig(EstimatorConfig):
     max_minutes: float = 10.0  # wall-clock safety net (stop reason ``time_cap``); the budget is max_epochs
     patience: int = 6  # epochs without a better validation RMSE before stopping (``converged``)
     lr_patience: int = 2  # epochs without improvement before the learning rate is halved
-    val_max_rows: int = 20000  # validation subset (fixed by the seed) for early stopping; as many training rows for the curve
+    val_max_rows: int = 20000  # validation subset (fixed by the seed) for early stopping
     threads: int = 1  # torch threads of the fit (the result depends on the count, not on the machine's load)
 
 
@@ -231,8 +232,8 @@ class PhysicsInformedEstimator(Estimator):
         self.y_scaler_ = Standardizer.fit(inputs.y)
         f = self.y_scaler_.transform(physics_loads(train, physics)) if cfg.physics_loss else None
         data = self._tensors(inputs, f)
-        val_data = self._eval_tensors(self._inputs(val, True)[0], rng) if has_val else None
-        train_eval = self._eval_tensors(inputs, rng)
+        val_data = self._eval_tensors(self._inputs(val, True)[0], rng, cfg.val_max_rows) if has_val else None
+        train_eval = self._eval_tensors(inputs, rng, CURVE_TRAIN_ROWS)
         self.net_ = self._build(inputs.x_t.shape[1]).to(dev)
         self._on_built(data)
         optimiser = torch.optim.Adam(self.net_.parameters(), lr=cfg.lr)
@@ -279,10 +280,9 @@ class PhysicsInformedEstimator(Estimator):
         return {"x": t(self.x_scaler_.transform(inputs.x_t)), "x_prev": t(self.x_scaler_.transform(inputs.x_prev)),
                 "y": t(self.y_scaler_.transform(inputs.y)), "f": None if f is None else t(f)}
 
-    def _eval_tensors(self, inputs: Inputs, rng: np.random.Generator) -> dict[str, torch.Tensor | None]:
-        """At most ``val_max_rows`` rows of ``inputs`` (chosen by ``rng``) with their loads in N, for :meth:`_eval_rmse`."""
-        keep = np.sort(rng.choice(len(inputs), self.config.val_max_rows, replace=False)) \
-            if len(inputs) > self.config.val_max_rows else np.arange(len(inputs))
+    def _eval_tensors(self, inputs: Inputs, rng: np.random.Generator, max_rows: int) -> dict[str, torch.Tensor | None]:
+        """At most ``max_rows`` rows of ``inputs`` (chosen by ``rng``) with their loads in N, for :meth:`_eval_rmse`."""
+        keep = np.sort(rng.choice(len(inputs), max_rows, replace=False)) if len(inputs) > max_rows else np.arange(len(inputs))
         sub = Inputs(inputs.x_t[keep], inputs.x_prev[keep], inputs.y[keep], inputs.run_codes[keep])
         data = self._tensors(sub, None)
         data["y_N"] = torch.from_numpy(sub.y.astype(np.float64))

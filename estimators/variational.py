@@ -28,6 +28,7 @@ class VIConfig(NetConfig):
     train_samples: int = 2  # K
     predict_samples: int = 32  # S
     val_samples: int = 4  # weight samples for the early-stopping RMSE
+    patience: int = 12  # the validation RMSE of S = val_samples weight draws is noisy: 6 stopped B-PINN 3 % short
 
 
 def sample_var(out: torch.Tensor) -> torch.Tensor:

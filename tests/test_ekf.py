@@ -40,7 +40,6 @@ from estimators.ekf import (
 )
 from estimators.static import StaticLoad
 from suspension_sim.kinematics import CornerKinematics
-from suspension_sim.mjcf import CORNERS
 from suspension_sim.vehicle import GRAVITY_M_PER_S2, load_vehicle
 
 NOISE = np.array([0.05, 0.2, 0.02, 1e-4, 1e-6])  # tau, sigma_F, sigma_s, sigma_x, q_x
@@ -159,41 +158,49 @@ def test_gate_rejects_a_gross_strut_outlier(fitted):
     assert loose_error > 5000.0 and gated_error < 0.15 * loose_error
 
 
-def test_reacquires_the_strut_after_a_load_change_the_model_does_not_follow(fitted):
-    """An impact takes load off the most loaded wheel at its most loaded moment, in the true load and in the strut
-    reading (through the force ratio), nothing in the inputs: a step 1.5 times the gate, then a ramp to the static
-    floor's MaxError plus 1.5 kN over 0.5 s, held 1 s, back over 1 s. Without re-acquisition the filter keeps
-    rejecting the strut and follows its model, beyond the floor's MaxError; with it the filter takes the strut
-    again within a few samples, stays within the floor and tracks as before once the event is over."""
+def test_reacquires_the_strut_after_a_load_change_the_model_does_not_follow(models):
+    """Data from the filter's own model, then an unmodelled, lasting load on the front-left wheel (an impact that
+    bends something, cargo that shifts): +12 innovation stds in the true load and, through the force ratio, in the
+    strut reading. Without re-acquisition the gate rejects the strut for good and the estimate stays off by the
+    whole step; with it the filter takes the strut again after ``reacquire_after`` samples and tracks it (its model
+    still pulls the load back towards the quasi-static one, so the error is not quite that of the clean part)."""
+    M, dt, steps, k0 = models["compact"], 0.01, 400, 150
+    rng = np.random.default_rng(3)
+    u = _inputs(rng, steps)
+    q_std, r_std = np.sqrt(process_variance(dt, M, NOISE)), np.sqrt(measurement_variance(M, NOISE))
+    step_N = 12.0 * np.hypot(NOISE[N_SIG_F] * M[0, M_S], NOISE[N_SIG_S] * M[0, M_S])
+    x_true = np.concatenate([[M[i, M_S] + M[i, M_LX] * u[0, U_AX] + M[i, M_LY] * u[0, U_AY] for i in range(4)], np.zeros(4)])
+    truth, readings = np.empty(steps), np.empty((steps, Y_COLS))
+    for k in range(steps):
+        if k:
+            x_true = transition(x_true, dt, u[k - 1], u[k], M, NOISE) + rng.normal(0.0, q_std)
+        offset = step_N if k >= k0 else 0.0
+        readings[k] = measure(x_true, u[k], M) + rng.normal(0.0, r_std)
+        readings[k, Y_STRUT] += offset / M[0, M_R0]
+        truth[k] = x_true[0] + offset
+    errors = {}
+    for after in (0, 3):
+        rejected = np.zeros(Y_COLS, dtype=np.int64)
+        est = np.empty(steps)
+        for k in range(steps):
+            if k == 0:
+                X, P = initial_state(u[k], readings[k], M, NOISE)
+            else:
+                predict(X, P, dt, u[k - 1], u[k], M, NOISE)
+            update(X, P, u[k], readings[k], M, NOISE, 6.0, rejected, after)
+            est[k] = X[0]
+        errors[after] = np.abs(est - truth)
+    before = errors[3][:k0].mean()
+    assert np.array_equal(errors[0][:k0], errors[3][:k0])  # nothing changes while nothing is rejected
+    assert errors[0][k0 + 50:].mean() > 0.8 * step_N  # locked out for good
+    assert errors[3][k0 + 50:].mean() < 0.05 * step_N and np.median(errors[3][k0 + 50:]) < 2.0 * before
+
+
+def test_max_error_within_the_static_floor_on_unseen_runs(fitted):
     ekf, train, val = fitted
-    run = val[val["run_id"] == val["run_id"].iloc[0]].reset_index(drop=True)
-    vehicle = run["vehicle"].iloc[0]
-    truth = run[list(TARGETS)].to_numpy()
-    static = StaticLoad().fit(train).predict(run).mean
-    t0, wheel = np.unravel_index(np.argmax((truth - static)[100:600]), (500, 4))
-    t0 += 100
-    clean = ekf.predict(run)
-    M, noise = ekf.models_[vehicle], ekf.noise_[vehicle]
-    dt = float(np.median(np.diff(run["time_s"])))
-    prior_var = (clean.std[t0, wheel] / ekf.std_scale_) ** 2 + process_variance(dt, M, noise)[wheel]
-    gate_N = ekf.config.gate_sigma * np.sqrt(prior_var + (noise[N_SIG_S] * M[wheel, M_S]) ** 2)  # in load units
-    total = np.abs(static - truth).max() + 1500.0
-    assert 1.5 * gate_N < 0.6 * total and total < truth[t0, wheel]  # a step the gate rejects; the load stays positive
-    ramp = np.concatenate([np.linspace(1.5 * gate_N, total, 50), np.full(100, total), np.linspace(total, 0.0, 100)])
-    hit, hit_truth = run.copy(), truth.copy()
-    hit_truth[t0:t0 + len(ramp), wheel] -= ramp
-    strut = f"{CORNERS[wheel]}_strut_force_N"
-    drop = np.pad(ramp, (t0, len(run) - t0 - len(ramp))) / M[wheel, M_R0]
-    hit[strut] = (hit[strut].to_numpy(np.float64) - drop).astype(np.float32)
-    floor = np.abs(static - hit_truth).max()
-    never = EKF(reacquire_after=0)
-    never._restore(ekf._state())
-    assert np.abs(never.predict(hit).mean - hit_truth).max() > floor  # the failure re-acquisition removes
-    pred = ekf.predict(hit)
-    assert np.abs(pred.mean - hit_truth).max() <= floor
-    assert pred.std[t0 + 5, wheel] > 3.0 * clean.std[t0 + 5, wheel]  # the inflated covariance shows in the std
-    after = slice(t0 + len(ramp) + 20, t0 + len(ramp) + 120)  # from 0.2 s after the event, for 1 s
-    assert np.sqrt(np.mean((pred.mean[after] - truth[after]) ** 2)) < 1.2 * np.sqrt(np.mean((clean.mean[after] - truth[after]) ** 2)) + 5.0
+    truth = val[list(TARGETS)].to_numpy()
+    floor = np.abs(StaticLoad().fit(train).predict(val).mean - truth).max()
+    assert np.abs(ekf.predict(val).mean - truth).max() <= floor
 
 
 @pytest.mark.slow
