@@ -123,8 +123,10 @@ class EpochMonitor:
                                 self.stop_reason)
 
     def record(self) -> FitRecord:
-        if self.stop_reason is None or self.best_epoch == 0:
-            raise RuntimeError("EpochMonitor.record: the fit has not stopped, or no epoch gave a finite monitored value")
+        if self.stop_reason is None:
+            raise RuntimeError("EpochMonitor.record: the fit has not stopped")
+        if self.best_epoch == 0:
+            raise RuntimeError("training diverged: no epoch gave a finite validation RMSE (or, without validation, training loss)")
         curves = {k: tuple(None if v is None else float(v) for v in vs) for k, vs in self._curves.items()}
         return FitRecord(self.stop_reason, self.epochs, self.best_epoch, self.max_epochs, self.patience, self.elapsed_s,
                          **curves)
