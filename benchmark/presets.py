@@ -99,7 +99,7 @@ PRESETS: dict[str, Preset] = {p.name: p for p in (
            workers=1, overrides=(("lstm", (("windows", (10,)), ("hidden_sizes", (16,)), ("search_samples", 2000))),)),
     Preset("default", "the README quick start: one group, four vehicles, 20 s runs, short budgets (under 20 minutes on 2 cores)",
            vehicles=("city_car", "compact", "midsize_sedan", "sports_coupe"), fs_vehicles=("fs_car",), data_seeds=3,
-           duration_s=20.0, seeds=3, budget=Budget(max_epochs=40, max_minutes=10.0),
+           duration_s=20.0, seeds=3, budget=Budget(max_epochs=60, max_minutes=10.0),
            split=SplitConfig(seed=0, test_fraction=0.34, val_fraction=0.34),
            overrides=(("lstm", (("windows", (10, 20)), ("hidden_sizes", (32,)))),)),
     Preset("paper", "the paper's protocol: every vehicle, 5 training seeds, full budgets",

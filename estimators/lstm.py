@@ -53,7 +53,7 @@ class LSTMConfig(EstimatorConfig):
     search_samples: int = 25_000  # windows each grid point trains on before the choice
     max_epochs: int = 30
     max_minutes: float = 10.0  # wall-clock safety net (stop reason ``time_cap``); the budget is max_epochs
-    patience: int = 4  # epochs without a better validation RMSE before stopping (``converged``)
+    patience: int = 12  # epochs without a better validation RMSE before stopping (``converged``; 4 stopped 5 % short)
     val_max_rows: int = 20_000  # validation subset (fixed by the seed)
     threads: int = 1  # torch threads of the fit (the result depends on the count, not on the machine's load)
 
