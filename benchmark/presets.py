@@ -46,7 +46,12 @@ class DataSpec:
 
 @dataclass(frozen=True)
 class Budget:
-    """Training budget, passed to every estimator whose config has the field."""
+    """Training budget, passed to every estimator whose config has the field.
+
+    The budget is ``max_epochs`` (with early stopping on validation: most fits stop before it);
+    ``max_minutes`` is only a wall-clock safety net per fit, generous enough that it never binds on a
+    2-core machine: a fit it stops is recorded as ``time_cap`` and the report warns about it.
+    """
 
     max_epochs: int | None
     max_minutes: float | None
@@ -92,12 +97,12 @@ class Preset:
 PRESETS: dict[str, Preset] = {p.name: p for p in (
     Preset("smoke", "tests and CI: every estimator on a tiny dataset with tiny budgets (minutes end to end)",
            vehicles=("compact", "sports_coupe"), fs_vehicles=("fs_car",), data_seeds=3, duration_s=5.0, seeds=2,
-           budget=Budget(max_epochs=1, max_minutes=0.05), split=SplitConfig(seed=0, test_fraction=0.34, val_fraction=0.34),
+           budget=Budget(max_epochs=1, max_minutes=2.0), split=SplitConfig(seed=0, test_fraction=0.34, val_fraction=0.34),
            workers=1, overrides=(("lstm", (("windows", (10,)), ("hidden_sizes", (16,)), ("search_samples", 2000))),)),
     Preset("default", "the README quick start: one group, four vehicles, 9 runs per (vehicle, scenario) at each manoeuvre's own length "
            "split 3/3/3, short budgets (emergency: under 15 minutes on 2 cores)",
            vehicles=("city_car", "compact", "midsize_sedan", "sports_coupe"), fs_vehicles=("fs_car",), data_seeds=9,
-           duration_s=None, seeds=3, budget=Budget(max_epochs=40, max_minutes=1.5),
+           duration_s=None, seeds=3, budget=Budget(max_epochs=60, max_minutes=10.0),
            split=SplitConfig(seed=0, test_fraction=1 / 3, val_fraction=1 / 3),
            overrides=(("lstm", (("windows", (10, 20)), ("hidden_sizes", (32,)))),)),
     Preset("paper", "the paper's protocol: every vehicle, 5 training seeds, full budgets",
@@ -106,13 +111,14 @@ PRESETS: dict[str, Preset] = {p.name: p for p in (
 )}
 
 TITLES = {"static": "Static load", "sllm": "SLLM", "ekf": "EKF", "lstm": "LSTM", "bpinn": "B-PINN",
-          "apinn": "A-PINN", "pinn": "PINN", "dbpnet": "DBPnet"}
+          "apinn": "A-PINN", "pinn": "PINN", "dbpnet": "DBPnet", "sllm-residual": "SLLM + residual NN"}
 
 ABLATION = (
     Candidate("dbpnet-no-physics-loss", "dbpnet", "w/o Physics Loss", (("physics_loss", False),)),
     Candidate("dbpnet-no-bayesian", "dbpnet", "w/o Bayesian", (("bayesian", False),)),
     Candidate("dbpnet-no-dpc", "dbpnet", "w/o DPC", (("dpc", False),)),
     Candidate("dbpnet", "dbpnet", "Full Model"),
+    Candidate("sllm-residual", "sllm-residual", "SLLM + residual NN (grey-box reference)"),
 )
 
 

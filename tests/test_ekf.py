@@ -18,6 +18,7 @@ from estimators.ekf import (
     M_R0,
     M_S,
     N_SIG_F,
+    N_SIG_S,
     STATE,
     U_AU,
     U_AX,
@@ -115,7 +116,7 @@ def test_nees_and_nis_are_chi_square_on_data_from_its_own_model(models):
                     X, P = initial_state(u[k], y, M, NOISE)
                 else:
                     predict(X, P, dt, u[k - 1], u[k], M, NOISE)
-                nis[r, k] = update(X, P, u[k], y, M, NOISE, math.inf)
+                nis[r, k] = update(X, P, u[k], y, M, NOISE, math.inf, np.zeros(Y_COLS, dtype=np.int64), 0)
                 e = X - x_true
                 nees[r, k] = e @ np.linalg.solve(P, e)
         for eps, dof in ((nees, STATE), (nis, Y_COLS)):
@@ -155,6 +156,51 @@ def test_gate_rejects_a_gross_strut_outlier(fitted):
     gated_error = np.abs(ekf.predict(spiked).mean[row] - clean).max()
     loose_error = np.abs(loose.predict(spiked).mean[row] - clean).max()
     assert loose_error > 5000.0 and gated_error < 0.15 * loose_error
+
+
+def test_reacquires_the_strut_after_a_load_change_the_model_does_not_follow(models):
+    """Data from the filter's own model, then an unmodelled, lasting load on the front-left wheel (an impact that
+    bends something, cargo that shifts): +12 innovation stds in the true load and, through the force ratio, in the
+    strut reading. Without re-acquisition the gate rejects the strut for good and the estimate stays off by the
+    whole step; with it the filter takes the strut again after ``reacquire_after`` samples and tracks it (its model
+    still pulls the load back towards the quasi-static one, so the error is not quite that of the clean part)."""
+    M, dt, steps, k0 = models["compact"], 0.01, 400, 150
+    rng = np.random.default_rng(3)
+    u = _inputs(rng, steps)
+    q_std, r_std = np.sqrt(process_variance(dt, M, NOISE)), np.sqrt(measurement_variance(M, NOISE))
+    step_N = 12.0 * np.hypot(NOISE[N_SIG_F] * M[0, M_S], NOISE[N_SIG_S] * M[0, M_S])
+    x_true = np.concatenate([[M[i, M_S] + M[i, M_LX] * u[0, U_AX] + M[i, M_LY] * u[0, U_AY] for i in range(4)], np.zeros(4)])
+    truth, readings = np.empty(steps), np.empty((steps, Y_COLS))
+    for k in range(steps):
+        if k:
+            x_true = transition(x_true, dt, u[k - 1], u[k], M, NOISE) + rng.normal(0.0, q_std)
+        offset = step_N if k >= k0 else 0.0
+        readings[k] = measure(x_true, u[k], M) + rng.normal(0.0, r_std)
+        readings[k, Y_STRUT] += offset / M[0, M_R0]
+        truth[k] = x_true[0] + offset
+    errors = {}
+    for after in (0, 3):
+        rejected = np.zeros(Y_COLS, dtype=np.int64)
+        est = np.empty(steps)
+        for k in range(steps):
+            if k == 0:
+                X, P = initial_state(u[k], readings[k], M, NOISE)
+            else:
+                predict(X, P, dt, u[k - 1], u[k], M, NOISE)
+            update(X, P, u[k], readings[k], M, NOISE, 6.0, rejected, after)
+            est[k] = X[0]
+        errors[after] = np.abs(est - truth)
+    before = errors[3][:k0].mean()
+    assert np.array_equal(errors[0][:k0], errors[3][:k0])  # nothing changes while nothing is rejected
+    assert errors[0][k0 + 50:].mean() > 0.8 * step_N  # locked out for good
+    assert errors[3][k0 + 50:].mean() < 0.05 * step_N and np.median(errors[3][k0 + 50:]) < 2.0 * before
+
+
+def test_max_error_within_the_static_floor_on_unseen_runs(fitted):
+    ekf, train, val = fitted
+    truth = val[list(TARGETS)].to_numpy()
+    floor = np.abs(StaticLoad().fit(train).predict(val).mean - truth).max()
+    assert np.abs(ekf.predict(val).mean - truth).max() <= floor
 
 
 @pytest.mark.slow
