@@ -28,6 +28,7 @@ app = typer.Typer(add_completion=False, no_args_is_help=True, help="Benchmark of
 console = Console()
 ABLATION_SCENARIOS = ("normal", "emergency")
 EXECUTORS = ("process", "ray")  # datagen.generate.EXECUTORS (not imported here: --help stays light)
+INPUT_SET_NAMES = ("full", "paper", "no-load-cell")  # estimators.features.INPUT_SETS (checked equal by the tests)
 
 
 def _registry_names() -> list[str]:
@@ -40,6 +41,7 @@ SCENARIO = OneOf("scenario", [*presets.SCENARIOS, presets.ALL_SCENARIOS])
 PRESET = OneOf("preset", lambda: list(presets.PRESETS), shown=list(presets.PRESETS))  # read when checked: presets can be added
 SPLIT = OneOf("split", list(SPLITS))
 EXECUTOR = OneOf("executor", EXECUTORS)
+INPUTS = OneOf("input set", INPUT_SET_NAMES)
 ESTIMATORS = NameList("estimator", _registry_names, shown=list(presets.TITLES), checked_later=lambda name: ":" in name)  # module:Class
 
 
@@ -239,8 +241,12 @@ def run(
     ray_address: str | None = typer.Option(None, "--ray-address", help="Ray cluster address (default: start a local Ray)."),
     workers: int | None = typer.Option(None, "--workers", help="Generation runs and (estimator, seed) trainings at a time "
                                        "(default: the preset's generation, trainings one at a time)."),
+    inputs: str = option("full", "--inputs", names=INPUTS, help="What every estimator may read: full (the paper's channels, IMU, "
+                         "wheel speeds, rack, vehicle speed), paper (the paper's 37 channels) or no-load-cell (full without the strut forces)."),
+    search_trials: int | None = typer.Option(None, "--search-trials", help="Hyperparameter-search trials on validation per learned "
+                                             "estimator (default: the preset's; 0: the configs' defaults)."),
 ) -> None:
-    """Train every chosen estimator once per seed, score it on the test split, print and write the tables."""
+    """Select each learned estimator's configuration on validation, train it once per seed, score it on the test split."""
     from benchmark.data import runs_of
     from benchmark.run import RunConfig
     from datagen.generate import GenerateError, check_executor
@@ -256,6 +262,8 @@ def run(
     _check("split", split, list(SPLITS))
     names = _estimator_names(estimator_selection)
     preset = presets.preset(preset_name)
+    if search_trials is not None and search_trials < 0:
+        fail(f"--search-trials must be at least 0, got {search_trials}")
     if data is not None:
         if vehicles is not None:
             fail("--vehicles: not with --data (the dataset's own vehicles are scored)")
@@ -278,7 +286,7 @@ def run(
             preset = _with_vehicles(preset, vehicles, chosen)
     config = RunConfig("run", chosen, preset, presets.candidates(names), _seeds(seeds, preset), split,
                        out or default_out, data_dir, force, record, data=data, executor=executor, workers=workers,
-                       ray_address=ray_address)
+                       ray_address=ray_address, inputs=inputs, search_trials=search_trials)
     _execute(config, as_json)
 
 

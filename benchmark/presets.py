@@ -78,6 +78,8 @@ class Preset:
     workers: int | None = None  # dataset generation processes; None: one per core
     overrides: tuple[tuple[str, tuple[tuple[str, Any], ...]], ...] = ()  # estimator -> config fields, beyond the budget
     keep_spun: bool = True  # keep runs that spun out (manifest ``spun``) in the splits; counted in the summary either way
+    search_trials: int = 0  # Optuna trials per learned estimator on validation (benchmark.search); 0: the configs' defaults
+    search_budget: Budget | None = None  # training budget of one trial; None: ``budget``
 
     def overrides_for(self, estimator: str) -> dict[str, Any]:
         return dict(dict(self.overrides).get(estimator, ()))
@@ -91,15 +93,16 @@ PRESETS: dict[str, Preset] = {p.name: p for p in (
     Preset("smoke", "tests and CI: every estimator on a tiny dataset with tiny budgets (minutes end to end)",
            vehicles=("compact", "sports_coupe"), fs_vehicles=("fs_car",), data_seeds=3, duration_s=5.0, seeds=2,
            budget=Budget(max_epochs=1, max_minutes=0.05), split=SplitConfig(seed=0, test_fraction=0.34, val_fraction=0.34),
-           workers=1, overrides=(("lstm", (("windows", (10,)), ("hidden_sizes", (16,)), ("search_samples", 2000))),)),
+           workers=1, search_trials=2),
     Preset("default", "the README quick start: one group, four vehicles, 20 s runs, short budgets (under 20 minutes on 2 cores)",
            vehicles=("city_car", "compact", "midsize_sedan", "sports_coupe"), fs_vehicles=("fs_car",), data_seeds=3,
            duration_s=20.0, seeds=3, budget=Budget(max_epochs=40, max_minutes=1.5),
            split=SplitConfig(seed=0, test_fraction=0.34, val_fraction=0.34),
-           overrides=(("lstm", (("windows", (10, 20)), ("hidden_sizes", (32,)))),)),
+           search_trials=6, search_budget=Budget(max_epochs=10, max_minutes=0.5)),
     Preset("paper", "the paper's protocol: every vehicle, 5 training seeds, full budgets",
            vehicles=None, fs_vehicles=("fs_car",), data_seeds=10, duration_s=None, seeds=5,
-           budget=Budget(max_epochs=200, max_minutes=30.0), split=SplitConfig(seed=0, test_fraction=0.2, val_fraction=0.1)),
+           budget=Budget(max_epochs=200, max_minutes=30.0), split=SplitConfig(seed=0, test_fraction=0.2, val_fraction=0.1),
+           search_trials=20, search_budget=Budget(max_epochs=50, max_minutes=10.0)),
 )}
 
 TITLES = {"static": "Static load", "sllm": "SLLM", "ekf": "EKF", "lstm": "LSTM", "bpinn": "B-PINN",

@@ -26,6 +26,11 @@ written: a recording that fails leaves them in place, is noted in ``summary.json
 (``recording_error``) and raises :class:`RecordingFailed` at the end of :func:`run`. Whether the
 installed rerun-sdk can record at all is checked before anything is generated or trained.
 
+Selection comes first and sees the training and validation frames only (:func:`select_configs`: the input set's
+applicability, then the hyperparameter search of :mod:`benchmark.search`); the test frames are read after it,
+once, for the scores. Estimators that cannot work on the chosen input set (``inputs``, ``bench run --inputs``)
+are left out with their reason (``not_applicable`` in ``summary.json``; "n/a" in the tables).
+
 With ``data`` (``bench run --data DIR``) nothing is generated: the runs of a dataset made elsewhere
 with our schema are scored (:func:`benchmark.data.user_dataset`). Either way the dataset's vehicles
 are made loadable by name with the parameters stored in its runs (:func:`benchmark.data.register_vehicles`),
@@ -54,8 +59,9 @@ import pyarrow as pa
 import estimators
 from benchmark import metrics, report
 from benchmark import results as res
+from benchmark import search as hp
 from benchmark.data import DEFAULT_CACHE, Dataset, ensure_dataset, register_vehicles, user_dataset
-from benchmark.presets import BenchScenario, Candidate, Preset
+from benchmark.presets import BenchScenario, Budget, Candidate, Preset
 from benchmark.splits import Split, make_split
 from datagen.dataset import sha256_file
 from datagen.generate import GenerationProgress, check_executor, process_map, ray_map, ray_session
@@ -93,6 +99,8 @@ class RunConfig:
     executor: str = "process"  # process or ray (EXECUTORS)
     workers: int | None = None  # parallel generation runs and training pairs; None: the preset's generation, pairs one at a time here
     ray_address: str | None = None  # join this Ray cluster (executor ray); None: a local Ray
+    inputs: str = "full"  # the input set of every estimator (estimators.features.INPUT_SETS)
+    search_trials: int | None = None  # hyperparameter-search trials per learned estimator; None: the preset's
 
 
 @dataclass(frozen=True)
@@ -170,8 +178,8 @@ def _run_locked(config: RunConfig, display: Display) -> pd.DataFrame:
                         "timing": {"total_s": time.perf_counter() - started}}, layout.summary)
         plots = [(f"{s['scenario']['title']}: {caption}", Path(s["scenario"]["name"]) / path)
                  for s in summaries for caption, path in s["plots"]]
-        res.write_text(report.markdown(context(config), config.preset.name, config.split, config.seeds, combined, summaries, plots),
-                       layout.report)
+        res.write_text(report.markdown(context(config), config.preset.name, config.split, config.seeds, combined, summaries, plots)
+                       + hp.markdown(context(config).titles, summaries), layout.report)
     failures = [f"[{s['scenario']['name']}] {s['recording_error']}" for s in summaries if s.get("recording_error")]
     if failures:
         raise RecordingFailed(f"recording failed: {'; '.join(failures)}", combined)
@@ -205,7 +213,10 @@ def run_scenario(config: RunConfig, scenario: BenchScenario, layout: res.Layout,
     res.write_json(_splits_record(dataset, split, config), layout.splits)
     train = dataset.frames(split.train)
     val = dataset.frames(split.val) if split.val else None
-    test = dataset.frames(split.test)
+    base = {"dataset": dataset.content_hash, "scenario": scenario.name, "split": _sha256(split.to_dict()), "pair_format": PAIR_FORMAT}
+    candidates, not_applicable, chosen = select_configs(config, layout, train, val, base,
+                                                        lambda line: display.log(f"[{scenario.name}] {line}"))
+    test = dataset.frames(split.test)  # after the selection: it never sees a test frame
     display.log(f"[{scenario.name}] split '{split.kind}': {len(split.train)} train, {len(split.val)} val, {len(split.test)} test runs "
                 f"({len(train)} / {0 if val is None else len(val)} / {len(test)} samples)")
     truth = test[list(TARGETS)].to_numpy(float)
@@ -217,13 +228,13 @@ def run_scenario(config: RunConfig, scenario: BenchScenario, layout: res.Layout,
                                                             imu_acc_y=test[report.AY_COLUMN].to_numpy(float)[rows],
                                                             steering_wheel_angle=test[report.STEER_COLUMN].to_numpy(float)[rows],
                                                             ay_edges=ay_edges))
-    base = {"dataset": dataset.content_hash, "scenario": scenario.name, "split": _sha256(split.to_dict()), "pair_format": PAIR_FORMAT}
     parts_of_split = (tuple(split.train), tuple(split.val), tuple(split.test))
     done: dict[tuple[str, int], tuple[pd.DataFrame, Pair]] = {}
     tasks: list[PairTask] = []
-    for cand in config.candidates:
+    for cand in candidates:
         for seed in config.seeds:
-            task = _pair_task(cand, seed, config, scenario, layout, dataset, parts_of_split, window, ay_edges, base)
+            task = _pair_task(cand, seed, config, scenario, layout, dataset, parts_of_split, window, ay_edges, base,
+                              hp.chosen_config(chosen.get(cand.label)))
             reused = None if config.force else _reuse_pair(task, layout, display)
             if reused is not None:
                 done[cand.label, seed] = reused
@@ -231,8 +242,8 @@ def run_scenario(config: RunConfig, scenario: BenchScenario, layout: res.Layout,
                 tasks.append(task)
     for task, outcome in _train_pairs(tasks, config, display, (train, val, test)):
         done[task.cand.label, task.seed] = outcome
-    frames = [done[c.label, seed][0] for c in config.candidates for seed in config.seeds]  # the serial order, whoever trained
-    pairs = [done[c.label, seed][1] for c in config.candidates for seed in config.seeds]
+    frames = [done[c.label, seed][0] for c in candidates for seed in config.seeds]  # the serial order, whoever trained
+    pairs = [done[c.label, seed][1] for c in candidates for seed in config.seeds]
     table = res.concat(frames)
     res.write(table, layout.root)
     parts = report.breakdown(layout, context(config), config.seeds)
@@ -249,12 +260,14 @@ def run_scenario(config: RunConfig, scenario: BenchScenario, layout: res.Layout,
                "timing": {"dataset_s": dataset_s, "pairs": [dataclasses.asdict(p) for p in pairs],
                           "total_s": time.perf_counter() - started, "load_average_start": load_average,
                           "executor": config.executor, "workers": config.workers, "ray_address": config.ray_address},
+               "inputs": config.inputs, "not_applicable": not_applicable, "search": hp.summary(chosen),
                "metrics": report.summary_metrics(table), **({} if parts is None else parts.to_dict()),
                "recording": None,
                "plots": [[caption, path.as_posix()] for caption, path in plots]}
     res.write_json(summary, layout.summary)
     res.write_text(report.markdown(context(config, (scenario,)), config.preset.name,
-                                   config.split, config.seeds, table, [summary], plots), layout.report)
+                                   config.split, config.seeds, table, [summary], plots) + hp.markdown(context(config).titles, [summary]),
+                   layout.report)
     if config.record:  # last: a failing recording leaves every other output written
         try:
             summary["recording"] = _record(config, scenario, layout, dataset, display).relative_to(layout.root).as_posix()
@@ -264,12 +277,35 @@ def run_scenario(config: RunConfig, scenario: BenchScenario, layout: res.Layout,
     return table, summary
 
 
-def estimator_config(cand: Candidate, preset: Preset, seed: int) -> dict[str, Any]:
-    """Config overrides of a candidate: the seed, the preset's budget where the config has the field,
-    the preset's settings for this estimator, the candidate's own (an ablation switch)."""
+def estimator_config(cand: Candidate, preset: Preset, seed: int, inputs: str = "full", chosen: dict[str, Any] | None = None,
+                     budget: Budget | None = None) -> dict[str, Any]:
+    """Config overrides of a candidate: the seed, the input set, the preset's budget (or ``budget``) where the config has
+    the field, the preset's settings for this estimator, the search's choice, the candidate's own (an ablation switch)."""
     fields = {f.name for f in dataclasses.fields(estimators.get(cand.estimator).config_class)}
-    budget = {k: v for k, v in preset.budget.fields().items() if k in fields}
-    return {"seed": seed, **budget, **preset.overrides_for(cand.estimator), **dict(cand.overrides)}
+    limits = {k: v for k, v in (budget or preset.budget).fields().items() if k in fields}
+    return {"seed": seed, "inputs": inputs, **limits, **preset.overrides_for(cand.estimator), **(chosen or {}), **dict(cand.overrides)}
+
+
+def select_configs(config: RunConfig, layout: res.Layout, train: pd.DataFrame, val: pd.DataFrame | None, data: dict[str, Any],
+                   log: Callable[[str], None]) -> tuple[tuple[Candidate, ...], dict[str, str], dict[str, dict[str, Any]]]:
+    """The selection phase, on training and validation frames only: the candidates applicable to the input set, the
+    reason of each one that is not, and the search record of each searched candidate (:func:`benchmark.search.select`)."""
+    applicable, not_applicable = [], {}
+    for cand in config.candidates:
+        try:
+            estimators.create(cand.estimator, **estimator_config(cand, config.preset, min(config.seeds), config.inputs)).check_applicable()
+        except estimators.NotApplicableError as exc:
+            not_applicable[cand.label] = str(exc)
+            log(f"{cand.label}: n/a ({exc})")
+            continue
+        applicable.append(cand)
+    trials = config.preset.search_trials if config.search_trials is None else config.search_trials
+    trial_budget = config.preset.search_budget or config.preset.budget
+    tasks = [hp.SearchTask(c.label, c.estimator, estimator_config(Candidate(c.label, c.estimator, c.title), config.preset,
+                                                                   min(config.seeds), config.inputs, budget=trial_budget),
+                           dict(c.overrides), trials, config.preset.split.seed)
+             for c in applicable if hp.searchable(c.estimator)]
+    return tuple(applicable), not_applicable, hp.select(tasks, train, val, layout.root / "search", data, config.force, log)
 
 
 @dataclass(frozen=True)
@@ -287,7 +323,8 @@ class PairTask:
     window: tuple[int, int]  # rows of the test frames: the most severe window
     ay_edges: tuple[float, ...]
     fingerprint: str
-    est_config: dict[str, Any]
+    est_config: dict[str, Any]  # the estimator's full config, as JSON (the record's)
+    overrides: dict[str, Any]  # what the estimator is created with (:func:`estimator_config`, the search's choice included)
 
     @property
     def tag(self) -> str:
@@ -296,12 +333,13 @@ class PairTask:
 
 def _pair_task(cand: Candidate, seed: int, config: RunConfig, scenario: BenchScenario, layout: res.Layout, dataset: Dataset,
                split: tuple[tuple[str, ...], tuple[str, ...], tuple[str, ...]], window: tuple[int, int], ay_edges: np.ndarray,
-               base: dict[str, Any]) -> PairTask:
-    est = estimators.create(cand.estimator, **estimator_config(cand, config.preset, seed))
+               base: dict[str, Any], chosen: dict[str, Any]) -> PairTask:
+    overrides = estimator_config(cand, config.preset, seed, config.inputs, chosen)
+    est = estimators.create(cand.estimator, **overrides)
     est_config = json.loads(json.dumps(dataclasses.asdict(est.config), default=str))
     fingerprint = _sha256({**base, "estimator": cand.estimator, "config": est_config})
     return PairTask(cand, seed, config, scenario, layout.root, dataset, split, (int(window[0]), int(window[1])),
-                    tuple(float(e) for e in ay_edges), fingerprint, est_config)
+                    tuple(float(e) for e in ay_edges), fingerprint, est_config, overrides)
 
 
 def _pair_files(task: PairTask) -> dict[str, Path]:
@@ -341,7 +379,7 @@ def run_pair(task: PairTask, data: tuple[pd.DataFrame, pd.DataFrame | None, pd.D
     train, val, test = data if data is not None else _frames(task)
     truth = test[list(TARGETS)].to_numpy(float)
     window = slice(*task.window)
-    est = estimators.create(task.cand.estimator, **estimator_config(task.cand, task.config.preset, task.seed))
+    est = estimators.create(task.cand.estimator, **task.overrides)
     files = _pair_files(task)
     t0 = time.perf_counter()
     if display is not None:

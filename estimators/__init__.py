@@ -5,11 +5,11 @@ DBPnet) after the two physics references (static load, SLLM); ``estimators.creat
 builds one.
 """
 
-from estimators.base import Estimator, EstimatorConfig, NotFittedError, Prediction, available, create, get, register
+from estimators.base import Estimator, EstimatorConfig, NotApplicableError, NotFittedError, Prediction, available, create, get, register
 
 # Importing a built-in module registers its class; the import order is the registry's (the paper's table) order.
 # isort: off
 from estimators import static, sllm, ekf, lstm, bpinn, apinn, pinn, dbpnet  # noqa: F401
 # isort: on
 
-__all__ = ["Estimator", "EstimatorConfig", "NotFittedError", "Prediction", "available", "create", "get", "register"]
+__all__ = ["Estimator", "EstimatorConfig", "NotApplicableError", "NotFittedError", "Prediction", "available", "create", "get", "register"]

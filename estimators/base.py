@@ -7,6 +7,11 @@ it) and sets attributes ending in ``_``; ``predict(frames)`` returns a :class:`P
 four wheel loads (N, columns fl, fr, rl, rr) and, for probabilistic methods, their standard
 deviation. ``save``/``load`` round-trip a fitted estimator exactly.
 
+The config's ``inputs`` names the input set of :data:`estimators.features.INPUT_SETS` the estimator
+may read at prediction time. An estimator that needs particular channels lists them in
+``required_channels``; :meth:`Estimator.check_applicable` (called by ``fit`` and by the benchmark
+before any training) raises :class:`NotApplicableError` when its set lacks one.
+
 A model file is never unpickled: it is a ``torch.save`` of plain containers, strings and tensors
 only, read back with ``torch.load(weights_only=True)``. The estimator's name, config and the
 non-tensor part of its state are one JSON document inside it; every numpy array and tensor of the
@@ -34,6 +39,7 @@ import numpy as np
 import pandas as pd
 import torch
 
+from estimators.features import DEFAULT_INPUTS, InputSpec, input_columns, input_spec
 from estimators.online import DEFAULT_CONTEXT_SAMPLES, OnlineEstimator, online
 from suspension_sim.mjcf import CORNERS
 
@@ -49,6 +55,10 @@ class ModelFileError(ValueError):
 
 class NotFittedError(RuntimeError):
     """``predict`` or ``save`` was called before ``fit``."""
+
+
+class NotApplicableError(ValueError):
+    """The estimator cannot work on its config's input set (a channel it needs is not in it); one line naming it."""
 
 
 @dataclass(frozen=True)
@@ -90,6 +100,7 @@ class EstimatorConfig:
 
     seed: int = 0
     device: str = "cpu"
+    inputs: str = DEFAULT_INPUTS  # input set of estimators.features.INPUT_SETS: full, paper or no-load-cell
 
 
 class Estimator(ABC):
@@ -98,6 +109,7 @@ class Estimator(ABC):
     name: ClassVar[str]
     config_class: ClassVar[type[EstimatorConfig]] = EstimatorConfig
     probabilistic: ClassVar[bool] = False
+    required_channels: ClassVar[tuple[str, ...]] = ()  # input channels it cannot work without (SLLM, EKF)
 
     def __init__(self, config: EstimatorConfig | None = None, **overrides: Any) -> None:
         base = config if config is not None else self.config_class()
@@ -124,6 +136,18 @@ class Estimator(ABC):
     @abstractmethod
     def _restore(self, state: dict[str, Any]) -> None:
         """Inverse of ``_state``."""
+
+    def input_spec(self) -> InputSpec:
+        """The columns of the config's input set (the networks' x_t), keys and targets."""
+        return input_spec(self.config.inputs)
+
+    def check_applicable(self) -> None:
+        """NotApplicableError if the config's input set lacks a channel of ``required_channels``."""
+        columns = set(input_columns(self.config.inputs))
+        missing = [c for c in self.required_channels if c not in columns]
+        if missing:
+            raise NotApplicableError(f"{self.name}: not applicable with inputs '{self.config.inputs}': it needs {missing[0]!r}"
+                                     f"{f' and {len(missing) - 1} more channels' if len(missing) > 1 else ''}")
 
     @property
     def fitted(self) -> bool:

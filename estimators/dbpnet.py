@@ -150,10 +150,10 @@ class DBPnet(VariationalEstimator):
     def _sample_loss(self, out: torch.Tensor, batch: Batch) -> torch.Tensor:
         return pinn_loss(out, batch, self.config.w_d, self.config.w_p)
 
-    def online(self, spec: InputSpec = InputSpec()) -> "OnlineDBPnet":
-        """A sample-by-sample predictor that keeps x_{t-1} itself (see :class:`OnlineDBPnet`)."""
+    def online(self, spec: InputSpec | None = None) -> "OnlineDBPnet":
+        """A sample-by-sample predictor that keeps x_{t-1} itself (see :class:`OnlineDBPnet`); ``spec``: the config's input set."""
         self._check_fitted()
-        return OnlineDBPnet(self, spec)
+        return OnlineDBPnet(self, spec or self.input_spec())
 
     def _online(self) -> "OnlineDBPnet":
         """The hook of :func:`estimators.online.online`."""

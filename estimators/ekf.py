@@ -62,7 +62,7 @@ from numba import njit
 
 from datagen.schema import RUN_KEY, TIME_KEY, VEHICLE_KEY
 from estimators.base import Estimator, EstimatorConfig, Prediction, ProgressFn, TrainingProgress, register
-from estimators.features import PAPER_INPUTS, check_columns, make_inputs
+from estimators.features import InputSpec, check_columns, make_inputs
 from estimators.online import OnlineEstimator, check_finite
 from estimators.vehicles import derived
 from suspension_sim.kinematics import CornerKinematics, CornerPose, unit
@@ -87,6 +87,7 @@ STRUT = tuple(f"{c}_strut_force_N" for c in CORNERS)
 TRAVEL_SAMPLES = 9  # kinematic poses over the wheel travel for the fits of R(x) and z(x)
 TRAVEL_PRIOR_M = 0.05  # std of a run's initial travel about its first reading (broad: the reading then updates it)
 MIN_TRAVEL_NOISE_M = 1e-6  # sigma_x where the travel residual shows no negative lag-one covariance
+EKF_INPUTS = (*ACC_X, *ACC_Y, *UNSPRUNG_Z, *VELOCITY, *TRAVEL, *STRUT)  # every channel the filter reads
 
 
 # ---------------------------------------------------------------------------------------------
@@ -325,11 +326,11 @@ def filter_runs(order: np.ndarray, starts: np.ndarray, run_models: np.ndarray, m
 # Frames -> filter inputs
 # ---------------------------------------------------------------------------------------------
 
-_INDEX = {name: j for j, name in enumerate(PAPER_INPUTS)}
+_INDEX = {name: j for j, name in enumerate(EKF_INPUTS)}
 
 
 def _arrays(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Inputs U (n, 10) and measurements Y (n, 8), float64, from paper-input rows x (n, 37)."""
+    """Inputs U (n, 10) and measurements Y (n, 8), float64, from rows x (n, 24) of the :data:`EKF_INPUTS`."""
     def cols(names: tuple[str, ...]) -> np.ndarray:
         return x[:, [_INDEX[n] for n in names]].astype(np.float64)
 
@@ -343,7 +344,7 @@ def _arrays(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def row_arrays(row: Mapping[str, Any]) -> tuple[np.ndarray, np.ndarray]:
     """U (10,) and Y (8,) of one sample given as column -> value (values rounded to float32 like frames)."""
-    x = np.array([[row[n] for n in PAPER_INPUTS]], dtype=np.float32)
+    x = np.array([[row[n] for n in EKF_INPUTS]], dtype=np.float32)
     U, Y = _arrays(x)
     return U[0], Y[0]
 
@@ -366,7 +367,7 @@ class _Runs:
 
 def _prepare(frames: pd.DataFrame, require_targets: bool = False) -> _Runs:
     check_columns(frames, (VEHICLE_KEY, TIME_KEY), "key")
-    inputs = make_inputs(frames, require_targets=require_targets)
+    inputs = make_inputs(frames, InputSpec(columns=EKF_INPUTS), require_targets=require_targets)
     codes = inputs.run_codes
     order = np.argsort(codes, kind="stable")
     counts = np.bincount(codes, minlength=int(codes.max()) + 1 if len(codes) else 0)
@@ -465,11 +466,13 @@ class EKF(Estimator):
     name: ClassVar[str] = "ekf"
     config_class: ClassVar[type[EstimatorConfig]] = EKFConfig
     probabilistic: ClassVar[bool] = True
+    required_channels: ClassVar[tuple[str, ...]] = EKF_INPUTS  # the strut load cells among them: n/a without them
     config: EKFConfig
 
     def fit(self, train: pd.DataFrame, val: pd.DataFrame | None = None, progress: ProgressFn | None = None) -> "EKF":
         """Noise moments on ``train``, strut-noise multiplier and std scale on ``val`` (else ``train``)."""
         cfg = self.config
+        self.check_applicable()
         start = time.monotonic()
         budget_s = 60.0 * cfg.max_minutes
         runs = _prepare(train, require_targets=True)
@@ -565,7 +568,7 @@ class EKFOnline(OnlineEstimator):
 
     def update(self, row: Mapping[str, Any]) -> tuple[np.ndarray, np.ndarray | None]:
         est = self.ekf
-        check_finite(est.name, row, (*PAPER_INPUTS, TIME_KEY))  # before the state is touched
+        check_finite(est.name, row, (*EKF_INPUTS, TIME_KEY))  # before the state is touched
         run, t = str(row[RUN_KEY]), float(row[TIME_KEY])
         U, Y = row_arrays(row)
         state = self._runs.get(run)

@@ -1,4 +1,19 @@
-"""The shared input pipeline: x_t, x_{t-1} and targets from dataset frames, standardisation.
+"""The input contract and the shared input pipeline: x_t, x_{t-1} and targets from dataset frames, standardisation.
+
+The input contract (:data:`INPUT_SETS`, ``bench run --inputs``) is the one definition of what an
+estimator may read of a frame at prediction time, besides the keys (run, vehicle, time):
+
+* ``paper``: the paper's 37 channels, :data:`PAPER_INPUTS`;
+* ``full`` (the default): the paper's channels plus the chassis IMU, the four wheel speeds, the rack
+  position and the vehicle speed, i.e. every noisy sensor channel of the dataset;
+* ``no-load-cell``: ``full`` without the four strut forces, as on a production car without load cells.
+
+No set holds a truth, state or ``_clean`` column. Every estimator's config names its set
+(:class:`estimators.base.EstimatorConfig` ``inputs``); the networks' inputs are that set's columns
+(:func:`input_spec`), the SLLM and the EKF declare the channels they need and are not applicable to a
+set without them (:class:`estimators.base.NotApplicableError`). Training frames also give the targets and,
+to the physics-informed networks, the physics loads f(x; lambda) of :mod:`estimators.physics` (training
+data come from an instrumented vehicle that measures the wheel loads); prediction reads the set only.
 
 ``make_inputs(frames)`` turns dataset frames (one row per sample, columns of
 :mod:`datagen.dataset`) into the paper's input vector x_t (the channels of
@@ -17,7 +32,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from datagen.schema import RUN_KEY, SENSOR_INPUTS, TARGETS, TIME_KEY
+from datagen.schema import RUN_KEY, SENSOR_INPUTS, SENSORS, TARGETS, TIME_KEY
 
 
 def _paper_inputs() -> tuple[str, ...]:
@@ -28,6 +43,20 @@ def _paper_inputs() -> tuple[str, ...]:
 
 
 PAPER_INPUTS = _paper_inputs()  # 1 + 4 x 9 = 37 channels: steering, then fl, fr, rl, rr
+FULL_INPUTS = (*PAPER_INPUTS, *(n for n in SENSORS if n not in PAPER_INPUTS))  # + IMU, wheel speeds, rack, speed: 49
+INPUT_SETS: dict[str, tuple[str, ...]] = {
+    "full": FULL_INPUTS,
+    "paper": PAPER_INPUTS,
+    "no-load-cell": tuple(n for n in FULL_INPUTS if "_strut_force_" not in n),
+}
+DEFAULT_INPUTS = "full"
+
+
+def input_columns(inputs: str) -> tuple[str, ...]:
+    """The columns of input set ``inputs``; ValueError with one line listing the sets for another name."""
+    if inputs not in INPUT_SETS:
+        raise ValueError(f"unknown input set '{inputs}'; valid: {', '.join(INPUT_SETS)}")
+    return INPUT_SETS[inputs]
 
 
 @dataclass(frozen=True)
@@ -42,6 +71,11 @@ class InputSpec:
     @property
     def width(self) -> int:
         return len(self.columns)
+
+
+def input_spec(inputs: str) -> InputSpec:
+    """The :class:`InputSpec` of input set ``inputs`` (the networks' x_t)."""
+    return InputSpec(columns=input_columns(inputs))
 
 
 @dataclass(frozen=True)

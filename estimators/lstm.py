@@ -1,6 +1,6 @@
 """LSTM (Ip et al. 2021 in the paper): sequence-to-one regression of the wheel loads on a causal window.
 
-For the sample at t the network reads the standardised paper inputs x (:mod:`estimators.features`)
+For the sample at t the network reads the standardised inputs x of the config's input set (:mod:`estimators.features`)
 of its run's last W samples, ``x_{t-W+1} .. x_t`` (a run's first sample repeated before its start;
 never another run's samples), and maps the last hidden state to the four loads::
 
@@ -9,11 +9,10 @@ never another run's samples), and maps the last hidden state to the four loads::
 
 trained with Adam on the mean squared error of the standardised loads (gradient norm clipped).
 
-Model selection: every (window W, hidden size) pair of the config's grid trains on the same
-``search_samples`` windows (at most ``search_share`` of the time budget for all pairs together); the
-pair with the lowest validation RMSE goes on from there for up to ``max_epochs`` epochs with early
-stopping on the validation RMSE (the best epoch's weights are kept), within ``max_minutes`` for the
-whole fit. An epoch is ``samples_per_epoch`` windows drawn without replacement (all of them when
+One network of window ``window`` and ``hidden`` units trains for up to ``max_epochs`` epochs with early
+stopping on the validation RMSE (the best epoch's weights are kept), within ``max_minutes``. The window,
+hidden size and learning rate are chosen by the benchmark's hyperparameter search on validation, the same
+for every learned estimator (:mod:`benchmark.search`). An epoch is ``samples_per_epoch`` windows drawn without replacement (all of them when
 there are fewer). Validation frames are ``val`` when given, else every fifth training run (the last
 run when there are fewer than five; the training runs themselves when there is only one).
 """
@@ -40,16 +39,14 @@ PREDICT_CHUNK_ROWS = 4096
 
 @dataclass(frozen=True)
 class LSTMConfig(EstimatorConfig):
-    """Grid of windows and hidden sizes, optimiser and budget."""
+    """Window, hidden size, optimiser and budget."""
 
-    windows: tuple[int, ...] = (10, 20, 40)  # samples (100 ms, 200 ms, 400 ms at 100 Hz)
-    hidden_sizes: tuple[int, ...] = (32, 64)
+    window: int = 20  # samples (200 ms at 100 Hz)
+    hidden: int = 64
     lr: float = 3e-3
     batch_size: int = 256
     clip_norm: float = 1.0
     samples_per_epoch: int = 50_000
-    search_samples: int = 25_000  # windows each grid point trains on before the choice
-    search_share: float = 0.5  # of max_minutes: the most the grid points take together
     max_epochs: int = 30
     max_minutes: float = 4.0
     patience: int = 4  # epochs without a better validation RMSE before stopping
@@ -71,7 +68,7 @@ class LSTMNet(nn.Module):
 
 @dataclass
 class _Trial:
-    """One grid point being trained: its network, optimiser, best validation RMSE and weights."""
+    """The network being trained: its optimiser, best validation RMSE and weights."""
 
     window: int
     hidden: int
@@ -127,63 +124,43 @@ class LSTM(Estimator):
         return self.window_
 
     def fit(self, train: pd.DataFrame, val: pd.DataFrame | None = None, progress: ProgressFn | None = None) -> "LSTM":
-        """Grid search, then train the best grid point (module docstring)."""
+        """Train the network with early stopping on the validation RMSE (module docstring)."""
         cfg = self.config
-        if not cfg.windows or not cfg.hidden_sizes:
-            raise ValueError("lstm: windows and hidden_sizes need at least one value each")
+        self.check_applicable()
+        if cfg.window < 1 or cfg.hidden < 1:
+            raise ValueError(f"lstm: window and hidden must be at least 1, got {cfg.window} and {cfg.hidden}")
         start = time.monotonic()
         budget_s = 60.0 * cfg.max_minutes
         rng = np.random.default_rng(cfg.seed)
         train, val = _validation(train, val)
-        inputs = make_inputs(train, require_targets=True)
+        spec = self.input_spec()
+        inputs = make_inputs(train, spec, require_targets=True)
         self.x_scaler_ = Standardizer.fit(inputs.x_t)
         self.y_scaler_ = Standardizer.fit(inputs.y)
-        data, val_data = self._data(inputs), self._data(make_inputs(val, require_targets=True))
+        data, val_data = self._data(inputs), self._data(make_inputs(val, spec, require_targets=True))
         del inputs  # x_t and x_{t-1}: the standardised copy in data is all training needs
         val_rows = np.sort(rng.permutation(len(val_data.x))[: cfg.val_max_rows])
-        grid = [(w, h) for w in cfg.windows for h in cfg.hidden_sizes]
-        searching = len(grid) > 1
-        total_epochs = len(grid) * searching + cfg.max_epochs
-        done = 0
-
-        def epoch(trial: _Trial, samples: int, limit: int, deadline: float) -> str | None:
-            """Train on ``samples`` windows and validate; the reason to stop, or None."""
-            nonlocal done
-            loss = self._train_epoch(trial, data, rng, samples, deadline)
-            rmse = self._val_rmse(trial, val_data, val_rows)
-            trial.epochs += 1
-            done += 1
-            if rmse < trial.best_rmse:
-                trial.best_rmse, trial.best_state, trial.stale = rmse, copy.deepcopy(trial.net.state_dict()), 0
+        best = self._trial(cfg.window, cfg.hidden, data.x.shape[1])
+        stopped = None
+        while stopped is None:
+            loss = self._train_epoch(best, data, rng, cfg.samples_per_epoch, start + budget_s)
+            rmse = self._val_rmse(best, val_data, val_rows)
+            best.epochs += 1
+            if rmse < best.best_rmse:
+                best.best_rmse, best.best_state, best.stale = rmse, copy.deepcopy(best.net.state_dict()), 0
             else:
-                trial.stale += 1
+                best.stale += 1
             now = time.monotonic()
-            stopped = ("max epochs" if trial.epochs >= limit else "early stopping" if trial.stale >= cfg.patience
-                       else "time budget" if now >= deadline else None)
+            stopped = ("max epochs" if best.epochs >= cfg.max_epochs else "early stopping" if best.stale >= cfg.patience
+                       else "time budget" if now >= start + budget_s else None)
             if progress is not None:
-                progress(TrainingProgress(self.name, done, total_epochs, loss, rmse, trial.best_rmse, cfg.lr, now - start,
+                progress(TrainingProgress(self.name, best.epochs, cfg.max_epochs, loss, rmse, best.best_rmse, cfg.lr, now - start,
                                           budget_s, stopped))
-            return stopped
-
-        trials, search = [], []
-        for w, h in grid:
-            trial = self._trial(w, h, data.x.shape[1])
-            trials.append(trial)
-            if searching:
-                deadline = min(start + budget_s, time.monotonic() + cfg.search_share * budget_s / len(grid))
-                epoch(trial, cfg.search_samples, 1, deadline)
-                search.append({"window": w, "hidden": h, "val_rmse_N": trial.best_rmse})
-        best = min(trials, key=lambda t: t.best_rmse)
-        best.epochs = 0
-        if not searching or time.monotonic() < start + budget_s:
-            while epoch(best, cfg.samples_per_epoch, cfg.max_epochs, start + budget_s) is None:
-                pass
         if best.best_state is None:
             raise RuntimeError("lstm: training diverged (the validation RMSE is not finite)")
         best.net.load_state_dict(best.best_state)
         self.window_, self.hidden_ = best.window, best.hidden
         self.net_ = best.net.eval()
-        self.search_ = search
         self.epochs_ = best.epochs
         self.val_rmse_N_ = best.best_rmse
         return self
@@ -241,14 +218,14 @@ class LSTM(Estimator):
 
     def predict(self, frames: pd.DataFrame) -> Prediction:
         self._check_fitted()
-        data = self._data(make_inputs(frames))
+        data = self._data(make_inputs(frames, self.input_spec()))
         out = np.empty((len(data.x), 4))
         out[data.order] = self._forward(self.net_, self.window_, data, np.arange(len(data.x)))
         return Prediction(out)
 
     def _state(self) -> dict[str, Any]:
         return {"window": self.window_, "hidden": self.hidden_, "net": {k: v.cpu() for k, v in self.net_.state_dict().items()},
-                "x_scaler": self.x_scaler_.state(), "y_scaler": self.y_scaler_.state(), "search": self.search_,
+                "x_scaler": self.x_scaler_.state(), "y_scaler": self.y_scaler_.state(),
                 "epochs": self.epochs_, "val_rmse_N": self.val_rmse_N_}
 
     def _restore(self, state: dict[str, Any]) -> None:
@@ -258,7 +235,6 @@ class LSTM(Estimator):
         net = LSTMNet(len(self.x_scaler_.mean), self.hidden_)
         net.load_state_dict(state["net"])
         self.net_ = net.to(self.device()).eval()
-        self.search_ = list(state["search"])
         self.epochs_ = int(state["epochs"])
         self.val_rmse_N_ = float(state["val_rmse_N"])
 

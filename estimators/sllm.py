@@ -5,8 +5,10 @@ Every wheel load comes from that sample's sensor channels and the vehicle's para
 lower-arm equilibrium with the measured strut force, tire forces in proportion to the load by the
 IMU's friction ratios), evaluated as the physics term f(x; lambda) of :mod:`estimators.physics`.
 Nothing is learned: ``fit`` checks the channels and records the training vehicles; any vehicle in
-``suspension_sim/models/vehicles`` can be predicted. ``clean_channels`` reads the noise-free twins instead of the
-sensor readings (a check of the model without sensor errors).
+``suspension_sim/models/vehicles`` can be predicted. It needs rack, IMU, vehicle and wheel speeds and the strut
+forces, so it is not applicable to the ``paper`` and ``no-load-cell`` input sets. ``clean_channels`` reads the
+noise-free twins instead of the sensor readings (a diagnostic of the model without sensor errors, outside the
+input contract; never set by the benchmark).
 """
 
 from __future__ import annotations
@@ -34,11 +36,13 @@ class SLLMEstimator(Estimator):
 
     name: ClassVar[str] = "sllm"
     config_class: ClassVar[type[EstimatorConfig]] = SLLMConfig
+    required_channels: ClassVar[tuple[str, ...]] = CHANNELS  # every channel of the estimation mode, strut forces included
 
     def _columns(self) -> tuple[str, ...]:
         return tuple(clean_name(c) for c in CHANNELS) if self.config.clean_channels else CHANNELS
 
     def fit(self, train: pd.DataFrame, val: pd.DataFrame | None = None, progress: ProgressFn | None = None) -> "SLLMEstimator":
+        self.check_applicable()
         check_columns(train, (VEHICLE_KEY, *self._columns()), "input")
         self.vehicles_ = tuple(sorted(str(v) for v in pd.unique(train[VEHICLE_KEY])))
         return self

@@ -38,6 +38,7 @@ class StaticLoad(Estimator):
     config_class: ClassVar[type[EstimatorConfig]] = EstimatorConfig
 
     def fit(self, train: pd.DataFrame, val: pd.DataFrame | None = None, progress: ProgressFn | None = None) -> "StaticLoad":
+        self.check_applicable()
         check_columns(train, (VEHICLE_KEY,), "key")
         self.loads_ = {str(v): schema_wheel_loads_N(str(v)) for v in pd.unique(train[VEHICLE_KEY])}
         return self

@@ -1,6 +1,6 @@
 """The training and prediction loop shared by the neural physics-informed estimators (PINN, A-PINN, B-PINN, DBPnet).
 
-:class:`PhysicsInformedEstimator`: inputs from :mod:`estimators.features` (standardised with
+:class:`PhysicsInformedEstimator`: the config's input set from :mod:`estimators.features` (standardised with
 statistics of the training frames, loads standardised by the training targets' mean and std),
 physics loads f(x; lambda) from :mod:`estimators.physics` once per training sample, Adam, the
 learning rate halved when the monitored loss stalls, early stopping on the validation RMSE when
@@ -126,13 +126,14 @@ class PhysicsInformedEstimator(Estimator):
             physics: PhysicsFn | None = None) -> "PhysicsInformedEstimator":
         """Train on ``train``; early stopping on ``val`` if given. ``physics`` replaces the SLLM (tests)."""
         cfg = self.config
+        self.check_applicable()
         start = time.monotonic()
         budget_s = 60.0 * cfg.max_minutes
         torch.manual_seed(cfg.seed)
         rng = np.random.default_rng(cfg.seed)
         dev = self.device()
         gen = torch.Generator(device=dev).manual_seed(cfg.seed)
-        inputs = make_inputs(train, require_targets=True)
+        inputs = make_inputs(train, self.input_spec(), require_targets=True)
         self.x_scaler_ = Standardizer.fit(inputs.x_t)
         self.y_scaler_ = Standardizer.fit(inputs.y)
         f = self.y_scaler_.transform(physics_loads(train, physics)) if cfg.physics_loss else None
@@ -199,7 +200,7 @@ class PhysicsInformedEstimator(Estimator):
                 "y": t(self.y_scaler_.transform(inputs.y)), "f": None if f is None else t(f)}
 
     def _val_tensors(self, val: pd.DataFrame, rng: np.random.Generator) -> dict[str, torch.Tensor | None]:
-        inputs = make_inputs(val, require_targets=True)
+        inputs = make_inputs(val, self.input_spec(), require_targets=True)
         keep = np.sort(rng.choice(len(inputs), self.config.val_max_rows, replace=False)) \
             if len(inputs) > self.config.val_max_rows else np.arange(len(inputs))
         sub = Inputs(inputs.x_t[keep], inputs.x_prev[keep], inputs.y[keep], inputs.run_codes[keep])
@@ -228,7 +229,7 @@ class PhysicsInformedEstimator(Estimator):
     def predict(self, frames: pd.DataFrame) -> Prediction:
         """Mean (and std for probabilistic estimators) of the four wheel loads in N."""
         self._check_fitted()
-        inputs = make_inputs(frames)
+        inputs = make_inputs(frames, self.input_spec())
         dev = self.device()
         x = torch.from_numpy(self.x_scaler_.transform(inputs.x_t)).to(dev)
         xp = torch.from_numpy(self.x_scaler_.transform(inputs.x_prev)).to(dev)
