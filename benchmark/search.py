@@ -51,7 +51,7 @@ def _lr(trial: optuna.Trial) -> float:
 
 def lstm_space(trial: optuna.Trial) -> dict[str, Any]:
     """Window (100-400 ms at 100 Hz), hidden units, learning rate."""
-    return {"window": trial.suggest_categorical("window", [10, 20, 40]), "hidden": trial.suggest_categorical("hidden", [32, 64]),
+    return {"window": trial.suggest_categorical("window", [10, 20, 40]), "hidden_size": trial.suggest_categorical("hidden_size", [32, 64]),
             "lr": _lr(trial)}
 
 

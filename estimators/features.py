@@ -120,7 +120,8 @@ def previous_index(codes: np.ndarray) -> np.ndarray:
 
 
 def make_inputs(frames: pd.DataFrame, spec: InputSpec = InputSpec(), require_targets: bool = False) -> Inputs:
-    """x_t, x_{t-1} (same run, else x_t), targets (None where the frames have none) and run codes."""
+    """x_t, x_{t-1} (same run, else x_t), run codes and, with ``require_targets`` (training), the targets (else None:
+    prediction never reads them)."""
     check_columns(frames, spec.columns, "input")
     codes = run_codes(frames, spec)
     prev = previous_index(codes)
@@ -135,10 +136,9 @@ def make_inputs(frames: pd.DataFrame, spec: InputSpec = InputSpec(), require_tar
     if bad.any():
         r, c = np.argwhere(bad)[0]
         raise ValueError(f"frames: input column {spec.columns[c]!r} is not finite at row {r} ({int(bad.sum())} values)")
-    has_targets = all(t in frames.columns for t in spec.targets)
-    if require_targets and not has_targets:
+    if require_targets:
         check_columns(frames, spec.targets, "target")
-    y = frames.loc[:, list(spec.targets)].to_numpy(dtype=np.float32) if has_targets else None
+    y = frames.loc[:, list(spec.targets)].to_numpy(dtype=np.float32) if require_targets else None
     if y is not None and not np.isfinite(y).all():
         raise ValueError(f"frames: a target column is not finite ({int((~np.isfinite(y)).sum())} values)")
     return Inputs(x, x[prev], y, codes)

@@ -9,7 +9,7 @@ never another run's samples), and maps the last hidden state to the four loads::
 
 trained with Adam on the mean squared error of the standardised loads (gradient norm clipped).
 
-One network of window ``window`` and ``hidden`` units trains for up to ``max_epochs`` epochs with early
+One network of window ``window`` and ``hidden_size`` units trains for up to ``max_epochs`` epochs with early
 stopping on the validation RMSE (the best epoch's weights are kept), within ``max_minutes``. The window,
 hidden size and learning rate are chosen by the benchmark's hyperparameter search on validation, the same
 for every learned estimator (:mod:`benchmark.search`). An epoch is ``samples_per_epoch`` windows drawn without replacement (all of them when
@@ -42,7 +42,7 @@ class LSTMConfig(EstimatorConfig):
     """Window, hidden size, optimiser and budget."""
 
     window: int = 20  # samples (200 ms at 100 Hz)
-    hidden: int = 64
+    hidden_size: int = 64
     lr: float = 3e-3
     batch_size: int = 256
     clip_norm: float = 1.0
@@ -127,8 +127,8 @@ class LSTM(Estimator):
         """Train the network with early stopping on the validation RMSE (module docstring)."""
         cfg = self.config
         self.check_applicable()
-        if cfg.window < 1 or cfg.hidden < 1:
-            raise ValueError(f"lstm: window and hidden must be at least 1, got {cfg.window} and {cfg.hidden}")
+        if cfg.window < 1 or cfg.hidden_size < 1:
+            raise ValueError(f"lstm: window and hidden_size must be at least 1, got {cfg.window} and {cfg.hidden_size}")
         start = time.monotonic()
         budget_s = 60.0 * cfg.max_minutes
         rng = np.random.default_rng(cfg.seed)
@@ -140,7 +140,7 @@ class LSTM(Estimator):
         data, val_data = self._data(inputs), self._data(make_inputs(val, spec, require_targets=True))
         del inputs  # x_t and x_{t-1}: the standardised copy in data is all training needs
         val_rows = np.sort(rng.permutation(len(val_data.x))[: cfg.val_max_rows])
-        best = self._trial(cfg.window, cfg.hidden, data.x.shape[1])
+        best = self._trial(cfg.window, cfg.hidden_size, data.x.shape[1])
         stopped = None
         while stopped is None:
             loss = self._train_epoch(best, data, rng, cfg.samples_per_epoch, start + budget_s)

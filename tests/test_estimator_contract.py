@@ -34,7 +34,7 @@ NAMES = estimators.available()
 # Budget settings applied to every config that has the field: one or two epochs of small networks.
 FAST: dict[str, Any] = {
     "max_epochs": 2, "hidden": (16, 16), "predict_samples": 8, "val_samples": 2, "dpc_hidden": 16, "dpc_dim": 8,
-    "windows": (4,), "hidden_sizes": (8,), "samples_per_epoch": 1000, "strut_noise_grid": (1.0,),
+    "window": 4, "hidden_size": 8, "samples_per_epoch": 1000, "strut_noise_grid": (1.0,),
 }
 # The online check on a deterministic variant where the estimator's own online server draws other samples
 # than predict (DBPnet's local reparameterisation: the same predictive distribution, see test_dbpnet).

@@ -1,4 +1,4 @@
-"""The LSTM (estimators.lstm): causal windows inside one run, grid search, accuracy, exact save/load."""
+"""The LSTM (estimators.lstm): causal windows inside one run, accuracy, exact save/load."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ from estimators.static import StaticLoad
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
-SMALL = dict(windows=(5, 15), hidden_sizes=(16, 32), samples_per_epoch=4000, search_samples=3000, max_epochs=12,
+SMALL = dict(window=15, hidden_size=32, samples_per_epoch=4000, max_epochs=12,
              max_minutes=1.0, lr=1e-2)
 
 
@@ -48,11 +48,10 @@ def test_windows_are_the_runs_own_past_rows(simulated_frames):
     np.testing.assert_array_equal(data.windows(rows, 7)[np.argsort(data.order)], expected)
 
 
-def test_beats_the_static_load_with_a_grid_choice(fitted, rmse):
+def test_beats_the_static_load(fitted, rmse):
     lstm, train, val = fitted
     assert rmse(lstm.predict(val).mean, val) < 0.3 * rmse(StaticLoad().fit(train).predict(val).mean, val)
-    assert (lstm.window_, lstm.hidden_) in {(w, h) for w in SMALL["windows"] for h in SMALL["hidden_sizes"]}
-    assert len(lstm.search_) == 4 and lstm.context_samples == lstm.window_
+    assert (lstm.window_, lstm.hidden_) == (SMALL["window"], SMALL["hidden_size"]) and lstm.context_samples == lstm.window_
 
 
 def test_predictions_are_causal_and_never_cross_runs(fitted):
@@ -70,6 +69,6 @@ def test_predictions_are_causal_and_never_cross_runs(fitted):
 
 def test_same_seed_same_model(simulated_frames):
     train, val = simulated_frames
-    small = dict(SMALL, windows=(5,), hidden_sizes=(8,), max_epochs=2)
+    small = dict(SMALL, window=5, hidden_size=8, max_epochs=2)
     a, b = LSTM(**small).fit(train, val), LSTM(**small).fit(train, val)
     np.testing.assert_array_equal(a.predict(val).mean, b.predict(val).mean)

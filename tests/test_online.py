@@ -21,7 +21,7 @@ def test_context_samples_and_servers(small_frames):
     static = StaticLoad().fit(train)
     assert context_samples(static) == DEFAULT_CONTEXT_SAMPLES
     assert isinstance(online(static), BufferedOnline)
-    lstm = LSTM(windows=(6,), hidden_sizes=(8,), samples_per_epoch=2000, max_epochs=1).fit(train)
+    lstm = LSTM(window=6, hidden_size=8, samples_per_epoch=2000, max_epochs=1).fit(train)
     assert context_samples(lstm) == lstm.window_ == 6
     assert isinstance(online(EKF(strut_noise_grid=(1.0,)).fit(train)), EKFOnline)  # a filter serves its own state
 
