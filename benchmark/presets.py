@@ -98,7 +98,7 @@ PRESETS: dict[str, Preset] = {p.name: p for p in (
            vehicles=("city_car", "compact", "midsize_sedan", "sports_coupe"), fs_vehicles=("fs_car",), data_seeds=3,
            duration_s=20.0, seeds=3, budget=Budget(max_epochs=40, max_minutes=1.5),
            split=SplitConfig(seed=0, test_fraction=0.34, val_fraction=0.34),
-           search_trials=6, search_budget=Budget(max_epochs=8, max_minutes=1.0)),
+           search_trials=6, search_budget=Budget(max_epochs=8, max_minutes=3.0)),
     Preset("paper", "the paper's protocol: every vehicle, 5 training seeds, full budgets",
            vehicles=None, fs_vehicles=("fs_car",), data_seeds=10, duration_s=None, seeds=5,
            budget=Budget(max_epochs=200, max_minutes=30.0), split=SplitConfig(seed=0, test_fraction=0.2, val_fraction=0.1),

@@ -141,6 +141,8 @@ def test_resume_reuses_finished_pairs(smoke: tuple[list[str], Path, str]) -> Non
     (["run", "--executor", "dask"], "valid: process, ray"),
     (["run", "--workers", "0"], "workers: must be an int >= 1"),
     (["run", "--ray-address", "10.0.0.1:6379"], "ray-address: only with --executor ray"),
+    (["run", "--inputs", "gps"], "error: unknown input set 'gps'; valid: full, paper, no-load-cell"),
+    (["run", "--search-trials", "-1"], "error: --search-trials must be at least 0, got -1"),
 ])
 def test_bad_names_exit_with_one_line(args: list[str], valid: str) -> None:
     result = runner.invoke(app, args)

@@ -1,0 +1,131 @@
+"""The hyperparameter search on validation (benchmark.search) and the selection flow of benchmark.run."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+from typing import Any
+
+import optuna
+import pandas as pd
+import pytest
+
+import estimators
+from benchmark import presets
+from benchmark import results as res
+from benchmark import search as hp
+from benchmark.data import Dataset
+from benchmark.presets import PRESETS, Budget
+from benchmark.run import RunConfig, run
+
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
+
+# Epoch-bound, no SLLM: fast. The paper's inputs: on 8 s runs the speeds of the full set tell the runs apart (overfitting).
+TRIAL = {"max_epochs": 2, "max_minutes": 10.0, "hidden": (8, 8), "physics_loss": False, "inputs": "paper"}
+
+
+class _Lines:
+    def __init__(self) -> None:
+        self.lines: list[str] = []
+
+    def log(self, message: str) -> None:
+        self.lines.append(message)
+
+    def generation(self, description: str):
+        from contextlib import nullcontext
+
+        return nullcontext()
+
+    def training(self, description: str):
+        from contextlib import nullcontext
+
+        return nullcontext()
+
+
+def test_every_learned_estimator_has_a_search_space():
+    learned = {"lstm", "pinn", "apinn", "bpinn", "dbpnet"}
+    assert learned <= set(hp.SEARCH_SPACES) <= set(estimators.available())
+    for name, space in hp.SEARCH_SPACES.items():  # every drawn key is a config field of its estimator
+        params = space(optuna.trial.FixedTrial({"width": 32, "depth": 2, "lr": 3e-3, "w_d": 10.0, "rho0": -5.0, "ns_sigma": 1.0,
+                                                "sigma_u": 0.1, "floor": 0.1, "window": 10, "hidden_size": 32}))
+        fields = {f.name for f in dataclasses.fields(estimators.get(name).config_class)}
+        assert params and set(params) <= fields, name
+
+
+def test_search_is_deterministic_for_a_seed(small_frames):
+    train, val = small_frames
+    task = hp.SearchTask("pinn", "pinn", TRIAL, {}, trials=3, seed=7)
+    a, b = hp.search(task, train, val, log=lambda m: None), hp.search(task, train, val, log=lambda m: None)
+    keep = ("number", "state", "params", "val_rmse_N")
+    assert [{k: t[k] for k in keep} for t in a["history"]] == [{k: t[k] for k in keep} for t in b["history"]]
+    assert a["chosen"] == b["chosen"] and a["val_rmse_N"] == b["val_rmse_N"] and len(a["history"]) == 3
+    other = hp.search(dataclasses.replace(task, seed=8), train, val, log=lambda m: None)
+    assert [t["params"] for t in other["history"]] != [t["params"] for t in a["history"]]
+
+
+def test_search_picks_the_better_of_two_configs(small_frames, monkeypatch, rmse):
+    """Learning rate 1e-2 against 1e-7 (no learning in two epochs): the search must choose 1e-2, by its validation RMSE."""
+    train, val = small_frames
+    monkeypatch.setitem(hp.SEARCH_SPACES, "pinn", lambda trial: {"lr": trial.suggest_categorical("lr", [1e-7, 1e-2])})
+    trial = {**TRIAL, "batch_size": 64, "max_epochs": 4}
+    record = hp.search(hp.SearchTask("pinn", "pinn", trial, {}, trials=4, seed=0), train, val, log=lambda m: None)
+    tried = {t["params"]["lr"]: t["val_rmse_N"] for t in record["history"]}
+    assert set(tried) == {1e-7, 1e-2} and tried[1e-2] < 0.5 * tried[1e-7]
+    assert record["chosen"] == {"lr": 1e-2} and record["val_rmse_N"] == tried[1e-2]
+    refit = estimators.create("pinn", **{**trial, **hp.chosen_config(record)}).fit(train, val)
+    assert rmse(refit.predict(val).mean, val) == pytest.approx(record["val_rmse_N"], rel=1e-9)
+
+
+@pytest.mark.slow
+def test_selection_never_reads_a_test_frame(tmp_path: Path, monkeypatch: pytest.MonkeyPatch):
+    """A spy on the data loader and on the search: until every search has finished no test run is read, the search sees
+    train and validation runs only; the test runs are read after it. The chosen config is in the summary and is the
+    trained pair's; a rerun reuses the search."""
+    events: list[tuple[str, Any]] = []
+    frames = Dataset.frames
+    select = hp.select
+
+    def spy_frames(self: Dataset, run_ids):
+        events.append(("read", set(run_ids)))
+        return frames(self, run_ids)
+
+    def spy_select(tasks, train: pd.DataFrame, val: pd.DataFrame | None, *args, **kwargs):
+        events.append(("search", set(train["run_id"]) | set(val["run_id"])))
+        out = select(tasks, train, val, *args, **kwargs)
+        events.append(("searched", None))
+        return out
+
+    monkeypatch.setattr(Dataset, "frames", spy_frames)
+    monkeypatch.setattr(hp, "select", spy_select)
+    preset = dataclasses.replace(PRESETS["smoke"], vehicles=("compact",), duration_s=3.0, search_trials=2,
+                                 budget=Budget(max_epochs=1, max_minutes=None), search_budget=Budget(max_epochs=1, max_minutes=None))
+    config = RunConfig("run", presets.scenarios("emergency"), preset, presets.candidates(["static", "pinn"]), (0,), "runs",
+                       tmp_path / "out", tmp_path / "data")
+    run(config, _Lines())
+    test_runs = set(json.loads((tmp_path / "out" / "splits.json").read_text())["test"])
+    end = events.index(("searched", None))
+    assert all(not (ids & test_runs) for _, ids in events[:end]), "a test run was read before the selection ended"
+    assert [ids for kind, ids in events if kind == "search"][0].isdisjoint(test_runs)
+    assert any(kind == "read" and ids == set(sorted(test_runs)) for kind, ids in events[end:])
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    chosen = summary["search"]["pinn"]["chosen"]
+    assert summary["inputs"] == "full" and summary["search"]["pinn"]["trials"] == 2 and set(chosen) == {"hidden", "lr", "w_d"}
+    pair = json.loads(res.Layout(tmp_path / "out").pair("pinn", 0, ".json").read_text())
+    assert {k: pair["config"][k] for k in chosen} == chosen and "Hyperparameter search" in (tmp_path / "out" / "report.md").read_text()
+    lines = _Lines()
+    run(config, lines)
+    assert any("pinn: search reused" in line for line in lines.lines)
+
+
+@pytest.mark.slow
+def test_no_load_cell_lists_the_estimators_that_need_it_as_not_applicable(tmp_path: Path):
+    preset = dataclasses.replace(PRESETS["smoke"], vehicles=("compact",), duration_s=3.0, search_trials=0)
+    config = RunConfig("run", presets.scenarios("emergency"), preset, presets.candidates(["static", "sllm", "ekf"]), (0,), "runs",
+                       tmp_path / "out", tmp_path / "data", inputs="no-load-cell")
+    table = run(config, _Lines())
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert set(summary["not_applicable"]) == {"sllm", "ekf"} and "fl_strut_force_N" in summary["not_applicable"]["ekf"]
+    assert set(table.estimator) == {"static"}
+    report = (tmp_path / "out" / "report.md").read_text()
+    assert "| SLLM | n/a |" in report and "SLLM: n/a (sllm: not applicable with inputs 'no-load-cell'" in report
