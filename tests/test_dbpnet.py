@@ -116,7 +116,7 @@ def test_predictive_std_grows_far_outside_the_training_data(frames, fitted):
     inside = train.iloc[:2000]
     outside = inside.copy()
     scale = fitted.x_scaler_.scale
-    for j, name in enumerate(PAPER_INPUTS):
+    for j, name in enumerate(fitted.input_spec().columns):
         outside[name] = outside[name] + 8.0 * scale[j]  # eight training stds away on every channel
     std_in = fitted.predict(inside).std.mean()
     std_out = fitted.predict(outside).std.mean()
@@ -135,7 +135,7 @@ def test_online_takes_an_array_row_and_restarts_after_reset(frames, deterministi
     for _, row in runs.iterrows():
         online.update(row)
     online.reset()
-    first = online.update(runs.iloc[5][list(PAPER_INPUTS)].to_numpy())[0]  # after reset: x_prev = x_t
+    first = online.update(runs.iloc[5][list(est.input_spec().columns)].to_numpy())[0]  # after reset: x_prev = x_t
     alone = est.predict(runs.iloc[5:6]).mean[0]
     np.testing.assert_allclose(first, alone, rtol=1e-5, atol=1e-3)
 
