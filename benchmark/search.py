@@ -162,7 +162,7 @@ def select(tasks: list[SearchTask], train: pd.DataFrame, val: pd.DataFrame | Non
         path = folder / f"{task.label}.json"
         record = _stored(path, key) if not force else None
         if record is not None:
-            log(f"{task.label}: search reused (finished earlier): {_short(record['chosen'] or {})}")
+            log(f"{task.label}: search kept from {path.name} (finished earlier)")
         else:
             log(f"{task.label}: searching {task.trials} configurations on validation")
             record = {**search(task, train, val, log), "fingerprint": key}

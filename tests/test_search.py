@@ -115,7 +115,7 @@ def test_selection_never_reads_a_test_frame(tmp_path: Path, monkeypatch: pytest.
     assert {k: pair["config"][k] for k in chosen} == chosen and "Hyperparameter search" in (tmp_path / "out" / "report.md").read_text()
     lines = _Lines()
     run(config, lines)
-    assert any("pinn: search reused" in line for line in lines.lines)
+    assert any("pinn: search kept from pinn.json" in line for line in lines.lines) and not any("searching" in line for line in lines.lines)
 
 
 @pytest.mark.slow
