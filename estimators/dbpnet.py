@@ -21,18 +21,18 @@ L_p from the SLLM (:mod:`estimators.physics`), KL in closed form summed over all
 the training-set size.
 
 Loss weights: read ``w_d L_d`` as the Gaussian negative log-likelihood of the standardised loads,
-``w_d = 1 / (2 sigma_u^2)``; the default ``w_d = 10`` (sigma_u = 0.22 of the target std)
-with ``w_p = 1`` keeps KL(Q || P) / |D| in proportion. With ``w_d = 1`` (sigma_u = 0.71 std) the KL
-term dominated on the 33 000-sample emergency set, the weight sigmas grew past their means and the
-test RMSE rose from 131 to 150 N.
+``w_d = 1 / (2 sigma_u^2)``, so w_d against ``w_p = 1`` and KL(Q || P) / |D| sets how much the data
+term counts. Initial rho: ``sigma = ln(1 + e^rho0)``; Adam moves every rho by about the learning rate
+per step, so the sigmas then settle where the likelihood and the KL balance.
 
-Initial rho: ``rho0 = -5`` gives sigma = ln(1 + e^-5) = 0.0067, about a tenth of a typical |mu| at
-initialisation (U(-1/sqrt(n_in), 1/sqrt(n_in)), mean |mu| 0.06-0.08 here), so training starts
-close to the deterministic network and the spread is not collapsed: Adam moves every rho by about
-the learning rate per step, so the sigmas then settle where the likelihood and the KL balance.
-On the emergency set rho0 = -4 (sigma 0.018) made early training unstable (validation RMSE
-jumping to 400 N) and rho0 = -8 (sigma 3e-4) ended with a worse fit and a smaller spread (test RMSE
-145 vs 131 N, predictive std 81 vs 87 N).
+Defaults ``w_d``, ``rho0`` and ``ns_sigma``: chosen by the benchmark's hyperparameter search on the
+validation split (:mod:`benchmark.search`; never on test), ``bench run --scenario emergency --preset
+default --estimators dbpnet --seeds 1 --search-trials 8`` (default-preset emergency data, inputs ``full``,
+Optuna TPE seed 0, 8 trials of at most 8 epochs / 3 min each on a loaded 2-core machine, so the 3 min cap
+bound): the best trial, validation RMSE 134.6 N, had w_d = 6.75 (sigma_u = 0.27 of the target std),
+rho0 = -6.68 (sigma 1.3e-3) and ns_sigma = 1.62 (rounded here), with 4 hidden layers of 64 and lr 3.3e-3
+(``hidden`` and ``lr`` are the shared defaults of :class:`estimators.training.NetConfig`, not changed here;
+the benchmark searches all of them per run anyway). The other trials scored 147-177 N.
 
 Prediction (Phase III): S weight samples give ``mean = (1/S) sum_s u~(s)`` and
 ``std^2 = (1/S) sum_s (u~(s) - mean)^2``; ``std`` is therefore the model's (epistemic) spread over
@@ -79,7 +79,9 @@ from estimators.variational import VariationalEstimator, VIConfig
 class DBPnetConfig(VIConfig, PINNConfig):
     """DBPnet: the VI settings, loss weights w_d and w_p, NS-Dropout, DPC sizes and the ablation switches."""
 
-    ns_sigma: float = 1.0  # sigma_n of NS-Dropout: factors with std about 0.1 around their mean 0.75
+    w_d: float = 6.75  # from the search on validation (module docstring)
+    rho0: float = -6.68  # from the search on validation (module docstring)
+    ns_sigma: float = 1.62  # sigma_n of NS-Dropout, from the search on validation (module docstring)
     dpc_hidden: int = 64  # hidden width of MLP_D and MLP_g
     dpc_dim: int = 32  # width of D_t and g_t
     bayesian: bool = True

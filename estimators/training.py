@@ -70,7 +70,7 @@ class NetConfig(EstimatorConfig):
 class PINNConfig(NetConfig):
     """Loss weights of ``w_d L_d / |B| + w_p L_p / |B|``."""
 
-    w_d: float = 10.0  # = 1 / (2 sigma_u^2): sigma_u = 0.22 target std (see DBPnet; PINN and A-PINN see only w_p / w_d)
+    w_d: float = 10.0  # = 1 / (2 sigma_u^2): sigma_u = 0.22 target std (PINN and A-PINN see only w_p / w_d; DBPnet: its own)
     w_p: float = 1.0
 
 

@@ -24,7 +24,7 @@ class VIConfig(NetConfig):
     """Mean-field variational inference: prior, initial rho, K training and S prediction samples."""
 
     prior_std: float = 1.0
-    rho0: float = -5.0  # initial sigma = ln(1 + e^-5) = 0.0067, about a tenth of a typical |mu| (see DBPnet)
+    rho0: float = -5.0  # initial sigma = ln(1 + e^-5) = 0.0067, about a tenth of a typical |mu| at initialisation (B-PINN; DBPnet: its own)
     train_samples: int = 2  # K
     predict_samples: int = 32  # S
     val_samples: int = 4  # weight samples for the early-stopping RMSE
