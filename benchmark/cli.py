@@ -30,6 +30,7 @@ app = typer.Typer(add_completion=False, no_args_is_help=True, help="Benchmark of
 console = Console()
 ABLATION_SCENARIOS = ("normal", "emergency")
 EXECUTORS = ("process", "ray")  # datagen.generate.EXECUTORS (not imported here: --help stays light)
+INPUT_SET_NAMES = ("full", "paper", "no-load-cell")  # estimators.features.INPUT_SETS (checked equal by the tests)
 
 
 def _registry_names() -> list[str]:
@@ -43,6 +44,7 @@ PRESET = OneOf("preset", lambda: list(presets.PRESETS), shown=list(presets.PRESE
 SPLIT = OneOf("split", list(SPLITS))
 EXECUTOR = OneOf("executor", EXECUTORS)
 VARIATION = OneOf("variation", LEVELS)
+INPUTS = OneOf("input set", INPUT_SET_NAMES)
 ESTIMATORS = NameList("estimator", _registry_names, shown=list(presets.TITLES), checked_later=lambda name: ":" in name)  # module:Class
 
 
@@ -245,8 +247,12 @@ def run(
     variation: str | None = option(None, "--variation", names=VARIATION,
                                    help="As-built vehicle instance per generated run: none (the nominal car), production "
                                    "(the default) or worn."),
+    inputs: str = option("full", "--inputs", names=INPUTS, help="What every estimator may read: full (the paper's channels, IMU, "
+                         "wheel speeds, rack, vehicle speed), paper (the paper's 37 channels) or no-load-cell (full without the strut forces)."),
+    search_trials: int | None = typer.Option(None, "--search-trials", help="Hyperparameter-search trials on validation per learned "
+                                             "estimator (default: the preset's; 0: the configs' defaults)."),
 ) -> None:
-    """Train every chosen estimator once per seed, score it on the test split, print and write the tables."""
+    """Select each learned estimator's configuration on validation, train it once per seed, score it on the test split."""
     from benchmark.data import runs_of
     from benchmark.run import RunConfig
     from datagen.generate import GenerateError, check_executor
@@ -262,6 +268,8 @@ def run(
     _check("split", split, list(SPLITS))
     names = _estimator_names(estimator_selection)
     preset = presets.preset(preset_name)
+    if search_trials is not None and search_trials < 0:
+        fail(f"--search-trials must be at least 0, got {search_trials}")
     if data is not None:
         if vehicles is not None:
             fail("--vehicles: not with --data (the dataset's own vehicles are scored)")
@@ -287,7 +295,7 @@ def run(
         preset = dataclasses.replace(preset, variation=variation or preset.variation)
     config = RunConfig("run", chosen, preset, presets.candidates(names), _seeds(seeds, preset), split,
                        out or default_out, data_dir, force, record, data=data, executor=executor, workers=workers,
-                       ray_address=ray_address)
+                       ray_address=ray_address, inputs=inputs, search_trials=search_trials)
     _execute(config, as_json)
 
 

@@ -1,6 +1,6 @@
 """LSTM (Ip et al. 2021 in the paper): sequence-to-one regression of the wheel loads on a causal window.
 
-For the sample at t the network reads the standardised paper inputs x (:mod:`estimators.features`)
+For the sample at t the network reads the standardised inputs x of the config's input set (:mod:`estimators.features`)
 of its run's last W samples, ``x_{t-W+1} .. x_t`` (a run's first sample repeated before its start;
 never another run's samples), and maps the last hidden state to the four loads::
 
@@ -9,21 +9,19 @@ never another run's samples), and maps the last hidden state to the four loads::
 
 trained with Adam on the mean squared error of the standardised loads (gradient norm clipped).
 
-Model selection: every (window W, hidden size) pair of the config's grid trains one pass over the
-same number of windows, ``search_samples``; the pair with the lowest validation RMSE goes on from
-there for up to ``max_epochs`` epochs with early stopping on the validation RMSE after ``patience``
-epochs (the best epoch's weights are kept; :class:`estimators.training.EpochMonitor`, whose learning
-curve of these epochs is ``fit_record_``). ``max_minutes`` is a wall-clock safety net over the whole
-fit (stop reason ``time_cap``); the grid and the epochs are otherwise bound by counts, not by the
-clock, so a fit that converges or uses its epoch budget is bit-reproducible (``threads`` torch
-threads). An epoch is ``samples_per_epoch`` windows drawn without replacement (all of them when
+One network of window ``window`` and ``hidden_size`` units trains for up to ``max_epochs`` epochs with
+early stopping on the validation RMSE after ``patience`` epochs (the best epoch's weights are kept;
+:class:`estimators.training.EpochMonitor`, whose learning curve is ``fit_record_``). ``max_minutes`` is
+a wall-clock safety net (stop reason ``time_cap``); the epochs are otherwise bound by counts, not by the
+clock, so a fit that converges or uses its epoch budget is bit-reproducible (``threads`` torch threads).
+The window, hidden size and learning rate are chosen by the benchmark's hyperparameter search on
+validation, the same for every learned estimator (:mod:`benchmark.search`). An epoch is ``samples_per_epoch`` windows drawn without replacement (all of them when
 there are fewer). Validation frames are ``val`` when given, else every fifth training run (the last
 run when there are fewer than five; the training runs themselves when there is only one).
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
@@ -34,7 +32,7 @@ from torch import nn
 
 from datagen.schema import RUN_KEY
 from estimators.base import Estimator, EstimatorConfig, FitRecord, Prediction, ProgressFn, register
-from estimators.features import Inputs, InputSpec, Standardizer, make_inputs
+from estimators.features import Inputs, Standardizer, make_inputs
 from estimators.online import RowReader
 from estimators.training import CURVE_TRAIN_ROWS, EpochMonitor, torch_threads
 
@@ -43,15 +41,14 @@ PREDICT_CHUNK_ROWS = 4096
 
 @dataclass(frozen=True)
 class LSTMConfig(EstimatorConfig):
-    """Grid of windows and hidden sizes, optimiser and budget."""
+    """Window, hidden size, optimiser and budget."""
 
-    windows: tuple[int, ...] = (10, 20, 40)  # samples (100 ms, 200 ms, 400 ms at 100 Hz)
-    hidden_sizes: tuple[int, ...] = (32, 64)
+    window: int = 20  # samples (200 ms at 100 Hz)
+    hidden_size: int = 64
     lr: float = 3e-3
     batch_size: int = 256
     clip_norm: float = 1.0
     samples_per_epoch: int = 50_000
-    search_samples: int = 25_000  # windows each grid point trains on before the choice
     max_epochs: int = 30
     max_minutes: float = 10.0  # wall-clock safety net (stop reason ``time_cap``); the budget is max_epochs
     patience: int = 12  # epochs without a better validation RMSE before stopping (``converged``; 4 stopped 5 % short)
@@ -74,13 +71,12 @@ class LSTMNet(nn.Module):
 
 @dataclass
 class _Trial:
-    """One grid point being trained: its network, optimiser and validation RMSE after the search pass."""
+    """The network being trained: its network, optimiser and settings."""
 
     window: int
     hidden: int
     net: LSTMNet
     opt: torch.optim.Optimizer
-    search_rmse: float = math.inf
 
 
 @dataclass(frozen=True)
@@ -127,33 +123,26 @@ class LSTM(Estimator):
         return self.window_
 
     def fit(self, train: pd.DataFrame, val: pd.DataFrame | None = None, progress: ProgressFn | None = None) -> "LSTM":
-        """Grid search, then train the best grid point (module docstring)."""
+        """Train the network with early stopping on the validation RMSE (module docstring)."""
         with torch_threads(self.config.threads):
             return self._fit(train, val, progress)
 
     def _fit(self, train: pd.DataFrame, val: pd.DataFrame | None, progress: ProgressFn | None) -> "LSTM":
         cfg = self.config
-        if not cfg.windows or not cfg.hidden_sizes:
-            raise ValueError("lstm: windows and hidden_sizes need at least one value each")
+        self.check_applicable()
+        if cfg.window < 1 or cfg.hidden_size < 1:
+            raise ValueError(f"lstm: window and hidden_size must be at least 1, got {cfg.window} and {cfg.hidden_size}")
         monitor = EpochMonitor(cfg.max_epochs, cfg.patience, cfg.max_minutes, validation=True)
         rng = np.random.default_rng(cfg.seed)
         train, val = _validation(train, val)
-        inputs = make_inputs(train, require_targets=True)
+        spec = self.input_spec()
+        inputs = make_inputs(train, spec, require_targets=True)
         self.x_scaler_ = Standardizer.fit(inputs.x_t)
         self.y_scaler_ = Standardizer.fit(inputs.y)
-        data, val_data = self._data(inputs), self._data(make_inputs(val, require_targets=True))
+        data, val_data = self._data(inputs), self._data(make_inputs(val, spec, require_targets=True))
         del inputs  # x_t and x_{t-1}: the standardised copy in data is all training needs
         val_rows = np.sort(rng.permutation(len(val_data.x))[: cfg.val_max_rows])
-        grid = [(w, h) for w in cfg.windows for h in cfg.hidden_sizes]
-        trials, search = [], []
-        for w, h in grid:
-            trial = self._trial(w, h, data.x.shape[1])
-            trials.append(trial)
-            if len(grid) > 1 and not monitor.out_of_time():
-                self._train_epoch(trial, data, rng, cfg.search_samples, monitor)
-                trial.search_rmse = self._val_rmse(trial, val_data, val_rows)
-                search.append({"window": w, "hidden": h, "val_rmse_N": trial.search_rmse})
-        best = min(trials, key=lambda t: t.search_rmse)  # the first when the grid has one point
+        best = self._trial(cfg.window, cfg.hidden_size, data.x.shape[1])
         train_rows = np.sort(rng.permutation(len(data.x))[:CURVE_TRAIN_ROWS])
         while monitor.stop_reason is None:
             loss, cut = self._train_epoch(best, data, rng, cfg.samples_per_epoch, monitor)
@@ -166,7 +155,6 @@ class LSTM(Estimator):
         best.net.load_state_dict(monitor.best_state)
         self.window_, self.hidden_ = best.window, best.hidden
         self.net_ = best.net.eval()
-        self.search_ = search
         self.fit_record_ = monitor.record()
         return self
 
@@ -224,7 +212,7 @@ class LSTM(Estimator):
 
     def predict(self, frames: pd.DataFrame) -> Prediction:
         self._check_fitted()
-        data = self._data(make_inputs(frames))
+        data = self._data(make_inputs(frames, self.input_spec()))
         out = np.empty((len(data.x), 4))
         out[data.order] = self._forward(self.net_, self.window_, data, np.arange(len(data.x)))
         return Prediction(out)
@@ -235,7 +223,7 @@ class LSTM(Estimator):
 
     def _state(self) -> dict[str, Any]:
         return {"window": self.window_, "hidden": self.hidden_, "net": {k: v.cpu() for k, v in self.net_.state_dict().items()},
-                "x_scaler": self.x_scaler_.state(), "y_scaler": self.y_scaler_.state(), "search": self.search_,
+                "x_scaler": self.x_scaler_.state(), "y_scaler": self.y_scaler_.state(),
                 "fit_record": self.fit_record_.to_dict()}
 
     def _restore(self, state: dict[str, Any]) -> None:
@@ -245,7 +233,6 @@ class LSTM(Estimator):
         net = LSTMNet(len(self.x_scaler_.mean), self.hidden_)
         net.load_state_dict(state["net"])
         self.net_ = net.to(self.device()).eval()
-        self.search_ = list(state["search"])
         self.fit_record_ = FitRecord.from_dict(state["fit_record"])
 
 
@@ -258,7 +245,7 @@ class LSTMOnline:
 
     def __init__(self, estimator: LSTM) -> None:
         self._est = estimator
-        self._reader = RowReader(estimator.name, InputSpec().columns)
+        self._reader = RowReader(estimator.name, estimator.input_spec().columns)
         self._x_mean = estimator.x_scaler_.mean.astype(np.float32)  # Standardizer.transform on float32 input
         self._x_scale = estimator.x_scaler_.scale.astype(np.float32)
         self._device = estimator.device()

@@ -73,7 +73,7 @@ class SLLMResidual(PhysicsInformedEstimator):
 
     def _inputs(self, frames: pd.DataFrame, require_targets: bool) -> tuple[Inputs, np.ndarray]:
         """[x_t, f] as inputs (x_{t-1} is not used), the residual u - f as target, f as the base of the estimate."""
-        inputs = make_inputs(frames, require_targets=require_targets)
+        inputs = make_inputs(frames, self.input_spec(), require_targets=require_targets)
         f = physics_loads(frames)
         x = np.concatenate([inputs.x_t, f.astype(np.float32)], axis=1)
         y = None if inputs.y is None else (inputs.y - f).astype(np.float32)

@@ -1,6 +1,6 @@
 """The training and prediction loop shared by the neural physics-informed estimators (PINN, A-PINN, B-PINN, DBPnet).
 
-:class:`PhysicsInformedEstimator`: inputs from :mod:`estimators.features` (standardised with
+:class:`PhysicsInformedEstimator`: the config's input set from :mod:`estimators.features` (standardised with
 statistics of the training frames, loads standardised by the training targets' mean and std),
 physics loads f(x; lambda) from :mod:`estimators.physics` once per training sample, Adam, the
 learning rate halved when the monitored loss stalls, and the protocol's per-epoch ``progress``
@@ -40,7 +40,7 @@ from torch import nn
 
 from estimators.base import Estimator, EstimatorConfig, FitRecord, Prediction, ProgressFn, TrainingProgress
 from estimators.bayes import BayesMLP
-from estimators.features import Inputs, InputSpec, Standardizer, make_inputs
+from estimators.features import Inputs, Standardizer, make_inputs
 from estimators.online import BufferedOnline, NetForward, NetOnline, context_samples
 from estimators.physics import PhysicsFn, physics_loads
 
@@ -154,7 +154,7 @@ class NetConfig(EstimatorConfig):
 class PINNConfig(NetConfig):
     """Loss weights of ``w_d L_d / |B| + w_p L_p / |B|``."""
 
-    w_d: float = 10.0  # = 1 / (2 sigma_u^2): sigma_u = 0.22 target std (see DBPnet; PINN and A-PINN see only w_p / w_d)
+    w_d: float = 10.0  # = 1 / (2 sigma_u^2): sigma_u = 0.22 target std (PINN and A-PINN see only w_p / w_d; DBPnet: its own)
     w_p: float = 1.0
 
 
@@ -211,7 +211,7 @@ class PhysicsInformedEstimator(Estimator):
     def _inputs(self, frames: pd.DataFrame, require_targets: bool) -> tuple[Inputs, np.ndarray | None]:
         """Model inputs and targets of ``frames`` and the loads (N, (rows, 4)) the network's estimate is added to
         (None: the network estimates the loads themselves)."""
-        return make_inputs(frames, require_targets=require_targets), None
+        return make_inputs(frames, self.input_spec(), require_targets=require_targets), None
 
     # --- fit ------------------------------------------------------------------------------
 
@@ -224,6 +224,7 @@ class PhysicsInformedEstimator(Estimator):
     def _fit(self, train: pd.DataFrame, val: pd.DataFrame | None, progress: ProgressFn | None,
              physics: PhysicsFn | None) -> "PhysicsInformedEstimator":
         cfg = self.config
+        self.check_applicable()
         has_val = val is not None and len(val) > 0
         monitor = EpochMonitor(cfg.max_epochs, cfg.patience, cfg.max_minutes, has_val)
         torch.manual_seed(cfg.seed)
@@ -342,7 +343,7 @@ class PhysicsInformedEstimator(Estimator):
         a subclass with a ``predict`` of its own is served by that (:class:`estimators.online.BufferedOnline`)."""
         if type(self).predict is not PhysicsInformedEstimator.predict:
             return BufferedOnline(self, context_samples(self))
-        return NetOnline(self, self._online_forward(), InputSpec().columns)
+        return NetOnline(self, self._online_forward(), self.input_spec().columns)
 
     def _online_forward(self) -> NetForward:
         """``_forward`` of one standardised row as ``predict`` calls it: the generator reseeded per row, so a

@@ -17,7 +17,7 @@ pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 LEARNED = ("lstm", "bpinn", "apinn", "pinn", "dbpnet", "sllm-residual")
 SMALL: dict[str, dict[str, Any]] = {  # small networks, a few seconds per fit
-    "lstm": {"windows": (4,), "hidden_sizes": (8,), "samples_per_epoch": 1500},
+    "lstm": {"window": 4, "hidden_size": 8, "samples_per_epoch": 1500},
     **{name: {"hidden": (16, 16), "predict_samples": 4, "val_samples": 2, "dpc_hidden": 8, "dpc_dim": 4}
        for name in LEARNED if name != "lstm"},
 }
