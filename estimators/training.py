@@ -340,8 +340,9 @@ class PhysicsInformedEstimator(Estimator):
 
     def _online(self) -> NetOnline | BufferedOnline:
         """One row at a time, no DataFrame (:class:`estimators.online.NetOnline`) through :meth:`_online_forward`;
-        a subclass with a ``predict`` of its own is served by that (:class:`estimators.online.BufferedOnline`)."""
-        if type(self).predict is not PhysicsInformedEstimator.predict:
+        a subclass with a ``predict`` or model inputs (``_inputs``) of its own is served by its ``predict``
+        (:class:`estimators.online.BufferedOnline`)."""
+        if type(self).predict is not PhysicsInformedEstimator.predict or type(self)._inputs is not PhysicsInformedEstimator._inputs:
             return BufferedOnline(self, context_samples(self))
         return NetOnline(self, self._online_forward(), self.input_spec().columns)
 

@@ -72,4 +72,4 @@ def test_a_network_subclass_with_its_own_predict_is_served_by_that_predict(small
     server = online(est)
     assert isinstance(server, BufferedOnline)
     rows = val.head(5)
-    np.testing.assert_allclose(np.stack([server.update(r)[0] for r in rows.to_dict("records")]), est.predict(rows).mean, rtol=1e-9)
+    np.testing.assert_allclose(np.stack([server.update(r)[0] for r in rows.to_dict("records")]), est.predict(rows).mean, rtol=1e-6)  # the bound: float32 network, other batch shapes
