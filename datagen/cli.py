@@ -34,7 +34,9 @@ _AS_GENERATE = "{kind}: unknown '{value}'; valid: {valid}"  # the wording of dat
 GROUP = OneOf("group", _groups, shown=("normal", "emergency", "fs", "all"), message=_AS_GENERATE)  # shown: registry.GROUPS (tested)
 EXECUTOR = OneOf("executor", ("process", "ray"), message=_AS_GENERATE)  # datagen.generate.EXECUTORS (tested)
 VARIATION = OneOf("variation", LEVELS, message=_AS_GENERATE)
-VARIATION_HELP = "As-built vehicle instance per run: none (the nominal car), production (load state and tolerances) or worn."
+VARIATION_HELP = ("As-built vehicle instance per run: none (the ideal plant: rigid linkage, no ABS/ESC, drive reaction on the upright), "
+                  "production (load state, tolerances, dampers, load cell, bushings, half-shafts, ABS/ESC) or worn.")
+INSTANCE_HELP = "an as-built instance (drawn as the run of --scenario with --seed draws it; none: the ideal plant) instead of the nominal car of the TOML"
 
 
 add_version_option(app, "suspension-sim")
@@ -113,8 +115,7 @@ def trim(vehicle: str = typer.Argument(..., help=f"{VEHICLE_HELP}."),
 def validate(vehicle: str = typer.Argument("all", help=f"{VEHICLE_HELP}, comma list, or 'all'."),
              as_json: bool = typer.Option(False, "--json", help="JSON: one object per vehicle with its checks."),
              pinocchio: bool = typer.Option(False, "--pinocchio", help="Add per-corner kinematics, Pinocchio and SLLM cross-checks."),
-             variation: str = option("none", "--variation", names=VARIATION, help="Check an as-built instance of each vehicle "
-                                     "(drawn as a run of --scenario with --seed draws it) instead of the nominal car."),
+             variation: str | None = option(None, "--variation", names=VARIATION, help=f"Check {INSTANCE_HELP}."),
              seed: int = typer.Option(0, "--seed", help="Run seed of the instance (with --variation)."),
              scenario: str = typer.Option("fishhook", "--scenario", help="Scenario of the run whose instance is checked (with --variation).")) -> None:
     """Static loads, loop closure at rest and on a rough road, and wheel rates, per vehicle (or per as-built instance)."""
@@ -126,13 +127,14 @@ def validate(vehicle: str = typer.Argument("all", help=f"{VEHICLE_HELP}, comma l
     if seed < 0:
         fail(f"seed: must be >= 0, got {seed}")
     for nominal in chosen:  # a vehicle without a committed MJCF gets one in the cache (Simulator); an instance is built in memory
-        try:
-            instance = instance_for_run(nominal, variation, scenario, seed)
-        except VariationError as exc:
-            fail(str(exc))
-            raise
-        v = instance.vehicle
-        checks = validate_vehicle_model(v, in_memory=variation != "none") + (pinocchio_checks(v) if pinocchio else [])
+        v = nominal
+        if variation is not None:
+            try:
+                v = instance_for_run(nominal, variation, scenario, seed).vehicle
+            except VariationError as exc:
+                fail(str(exc))
+                raise
+        checks = validate_vehicle_model(v, in_memory=variation is not None) + (pinocchio_checks(v) if pinocchio else [])
         results.append({"vehicle": v.name, "checks": [c.to_dict() for c in checks], "passed": all(c.passed for c in checks)})
         if not as_json:
             table = Table("check", "value", "limit", "unit", "result", title=v.name)
@@ -149,11 +151,23 @@ def validate(vehicle: str = typer.Argument("all", help=f"{VEHICLE_HELP}, comma l
 @app.command()
 def kc(vehicle: str = typer.Argument(..., help=f"{VEHICLE_HELP}."),
        out: str = typer.Option(..., "--out", help="Directory for the CSV tables and PNG plots."),
-       as_json: bool = typer.Option(False, "--json", help="Print the gradient table as JSON on stdout (file lines on stderr).")) -> None:
+       as_json: bool = typer.Option(False, "--json", help="Print the gradient table as JSON on stdout (file lines on stderr)."),
+       variation: str | None = option(None, "--variation", names=VARIATION, help=f"Test {INSTANCE_HELP}."),
+       seed: int = typer.Option(0, "--seed", help="Run seed of the instance (with --variation)."),
+       scenario: str = typer.Option("kc", "--scenario", help="Scenario name the instance stream is keyed on (with --variation).")) -> None:
     """K&C report (Adams Car style, deg and mm, left and right): parallel and opposite wheel travel, rack travel, gradients."""
     from suspension_sim.kc import gradient_table, write_report
+    from suspension_sim.variation import VariationError, instance_for_run
 
     (v,) = _vehicles(vehicle)
+    if seed < 0:
+        fail(f"seed: must be >= 0, got {seed}")
+    if variation is not None:
+        try:
+            v = instance_for_run(v, variation, scenario, seed).vehicle
+        except VariationError as exc:
+            fail(str(exc))
+            raise
     table = gradient_table(v)
     for path in write_report(v, out, table):
         typer.echo(f"wrote {path}", err=as_json)
@@ -178,8 +192,8 @@ def kc(vehicle: str = typer.Argument(..., help=f"{VEHICLE_HELP}."),
 
 @app.command()
 def perf(vehicle: str = typer.Option("fs_car", "--vehicle", help=f"{VEHICLE_HELP}: the vehicle to time."),
-         variation: str = option("none", "--variation", names=VARIATION, help="Time an as-built instance (drawn as the run of "
-                                 "--seed of the first scenario meant for the vehicle draws it) instead of the nominal car."),
+         variation: str | None = option(None, "--variation", names=VARIATION, help="Time an as-built instance (drawn as the run of --seed "
+                                        "of the first scenario meant for the vehicle draws it; none: the ideal plant) instead of the nominal car."),
          seed: int = typer.Option(0, "--seed", help="Run seed of the instance (with --variation)."),
          as_json: bool = typer.Option(False, "--json")) -> None:
     """Steps per second of the full vehicle against bare mj_step, their ratio and real-time factor."""
@@ -193,7 +207,7 @@ def perf(vehicle: str = typer.Option("fs_car", "--vehicle", help=f"{VEHICLE_HELP
     (nominal,) = _vehicles(vehicle)
     if seed < 0:
         fail(f"seed: must be >= 0, got {seed}")
-    if variation == "none":
+    if variation is None:
         result = measure(nominal)
     else:
         scenario = next(n for n in registry.names() if registry.get(n).meant_for(nominal))

@@ -152,7 +152,7 @@ def run_task(task: RunTask) -> dict[str, Any]:
     vehicle = task.loaded or load_vehicle(task.vehicle)  # nominal: what the metadata's vehicle_params and the sensors' calibration know
     instance = instance_for_run(vehicle, task.variation, task.scenario, task.seed)
     raw = simulate(instance.vehicle, task.scenario, task.seed, duration_s=task.duration_s)  # DivergedRunError: nothing written
-    sampled = sample(raw, vehicle, task.sensors, instance.truth)
+    sampled = sample(raw, vehicle, task.sensors, instance.truth, plant=instance.vehicle)
     flags = run_flags(raw)
     meta = {**run_metadata(raw, vehicle, sampled, task.sensors), **flags, "vehicle_sha256": task.vehicle_sha256,
             "variation": task.variation, "instance_truth": instance.truth}

@@ -151,7 +151,8 @@ def record_run(path: str | Path, run: RawRun, frames: pd.DataFrame | None = None
     if frames is None:
         from datagen.sensors import sample
 
-        frames = pd.DataFrame(sample(run, vehicle, instance_truth=instance.truth if instance else None).columns)
+        frames = pd.DataFrame(sample(run, vehicle, instance_truth=instance.truth if instance else None,
+                                     plant=instance.vehicle if instance else None).columns)
     return record_predictions(path, run, frames, {}, rate_3d_hz=rate_3d_hz, vehicle=instance.vehicle if instance else vehicle)
 
 

@@ -217,8 +217,10 @@ def anti_alias(rate_hz: float, config: SensorConfig) -> tuple[np.ndarray, dict[s
     return sos, info
 
 
-def sample(raw: RawRun, vehicle: Vehicle, config: SensorConfig = SensorConfig(), instance_truth: Mapping[str, Any] | None = None) -> SampledRun:
-    """Filter, decimate and corrupt one raw 1 kHz run into the output-rate columns (module docstring).
+def sample(raw: RawRun, vehicle: Vehicle, config: SensorConfig = SensorConfig(), instance_truth: Mapping[str, Any] | None = None,
+           plant: Vehicle | None = None) -> SampledRun:
+    """Filter, decimate and corrupt one raw 1 kHz run into the output-rate columns (module docstring); ``plant``: the
+    car the run simulated, where it is not ``vehicle`` (an as-built instance: its top mounts give the strut force).
 
     ``instance_truth`` (an as-built instance's truth, :mod:`suspension_sim.variation`) adds each strut load
     cell's error (:func:`~suspension_sim.variation.load_cell_reading_N`) to the measured strut force before noise."""
@@ -233,7 +235,7 @@ def sample(raw: RawRun, vehicle: Vehicle, config: SensorConfig = SensorConfig(),
     sos, info = anti_alias(rate, config)
     if len(time) <= 3 * (2 * len(sos) + 1):
         raise ValueError(f"run {raw.scenario_name}/{raw.vehicle_name}/{raw.seed}: time_s: {len(time)} samples is too short to filter")
-    meas, tru = measurands(raw, vehicle), truth(raw)
+    meas, tru = measurands(raw, vehicle, plant), truth(raw)
     # One channel at a time: memory stays at a few copies of one channel, even for long runs.
     by_name = {n: sosfiltfilt(sos, np.asarray(x, dtype=float))[::step] for n, x in {**meas, **tru}.items()}
     out: dict[str, np.ndarray] = {TIME_KEY: time[::step].copy()}

@@ -40,8 +40,12 @@ class SensorRecord(Protocol):
     controls: np.ndarray
 
 
-def measurands(raw: SensorRecord, vehicle: Vehicle) -> dict[str, np.ndarray]:
-    """The true value of every measured channel at 1 kHz, keyed by its (noisy) column name."""
+def measurands(raw: SensorRecord, vehicle: Vehicle, plant: Vehicle | None = None) -> dict[str, np.ndarray]:
+    """The true value of every measured channel at 1 kHz, keyed by its (noisy) column name.
+
+    ``plant`` is the car the run simulated (an as-built instance, :mod:`suspension_sim.variation`; default
+    ``vehicle``): its top mount, if it has one, carries the strut force; travel is from ``vehicle``'s design length."""
+    plant = vehicle if plant is None else plant
     sd, sl = raw.sensordata, raw.sensor_slices
 
     def s(name: str) -> np.ndarray:
@@ -50,7 +54,7 @@ def measurands(raw: SensorRecord, vehicle: Vehicle) -> dict[str, np.ndarray]:
     out: dict[str, np.ndarray] = {"steering_wheel_angle_rad": raw.controls[:, 0]}
     for c in CORNERS:
         axle_name = "front" if c[0] == "f" else "rear"
-        axle = vehicle.axles[axle_name]
+        axle = plant.axles[axle_name]
         for kind in ("sprung", "unsprung"):
             acc = s(f"{c}_{kind}_acc")
             for i, a in enumerate("xyz"):

@@ -34,9 +34,15 @@ def is_rigid(vehicle: Vehicle) -> bool:
 
 
 def rigid(vehicle: Vehicle) -> Vehicle:
-    """The vehicle with every bushing, top mount and drop link rigid (the rod-end linkage)."""
-    return dataclasses.replace(vehicle, front=dataclasses.replace(vehicle.front, compliance=None),
-                               rear=dataclasses.replace(vehicle.rear, compliance=None))
+    """The vehicle with every bushing, top mount and drop link rigid (the rod-end linkage), on the spring free
+    lengths trimmed for it (``compliance.rigid_spring_free_length_m``, where given) so it sits at the design height."""
+    return dataclasses.replace(vehicle, front=_rigid_axle(vehicle.front), rear=_rigid_axle(vehicle.rear))
+
+
+def _rigid_axle(axle: Axle) -> Axle:
+    c = axle.compliance
+    free = axle.spring_free_length_m if c is None or c.rigid_spring_free_length_m is None else c.rigid_spring_free_length_m
+    return dataclasses.replace(axle, compliance=None, spring_free_length_m=free)
 
 
 def drop_link_lever_m(axle: Axle) -> float:

@@ -21,12 +21,14 @@ MuJoCo's arrays in place and writes the applied forces, then ``mj_step2``. The k
 * aerodynamic drag and lift at the centre of pressure; brake torque as joint dry friction
   (``dof_frictionloss``) on the wheel hinge, so a braked car stands still and the brake reaction
   stays on the upright (anti-dive and anti-lift from the suspension geometry);
-* drive torque through half-shafts from a chassis-mounted differential: ``+T a`` on the wheel
-  about its spin axis ``a`` and ``-T a`` on the chassis body, none on the upright (the wheel
-  motors of the MJCF stay at zero). The suspension links then carry only the tire's longitudinal
-  force at the wheel centre, not the drive torque, so anti-squat and jacking come from the
-  link geometry seen from the wheel centre (inboard drive), as on a car with a body-mounted
-  differential. Cut above the maximum wheel speed and while ESC brakes;
+* drive torque through half-shafts from a chassis-mounted differential (``drivetrain.half_shafts``):
+  ``+T a`` on the wheel about its spin axis ``a`` and ``-T a`` on the chassis body, none on the
+  upright (the wheel motors of the MJCF stay at zero). The suspension links then carry only the
+  tire's longitudinal force at the wheel centre, not the drive torque, so anti-squat and jacking
+  come from the link geometry seen from the wheel centre (inboard drive), as on a car with a
+  body-mounted differential. Without half-shafts the torque is on the wheel motor (hinge between
+  upright and wheel), its reaction on the upright (outboard drive, the ideal plant of
+  ``--variation none``). Cut above the maximum wheel speed and while ESC brakes;
 * ABS and ESC (:mod:`suspension_sim.chassis_control`) at their controller rate: the brake torque
   of each wheel is ``min(driver share + ESC torque, ABS ceiling)``.
 
@@ -62,7 +64,7 @@ TIRE_COLUMNS = ("fz_N", "fx_N", "fy_N", "mz_Nm", "kappa", "alpha_rad", "contact_
 (C_KZ, C_CZ, C_R0, C_SIGX, C_SIGY, C_VLOW, C_CLOWX, C_CLOWY, C_FR, C_K, C_L0, C_LBS, C_KBS, C_ARB,
  C_BRAKE_SHARE, C_DRIVE_SHARE, C_WMAX, C_DFRIC, C_DVS, C_DGAS, C_NCOLS) = range(21)
 # Columns of the vehicle-level parameter row.
-(V_HALF_RHO_CDA, V_HALF_RHO_CLA, V_CP_X, V_CP_Z, V_DT, V_NCOLS) = range(6)
+(V_HALF_RHO_CDA, V_HALF_RHO_CLA, V_CP_X, V_CP_Z, V_DT, V_HALF_SHAFTS, V_NCOLS) = range(7)
 # Rows of the integer index table (one column per corner).
 (X_WHEEL_BODY, X_WHEEL_DOF, X_LOWER_QADR, X_LOWER_DOF, X_TENDON, X_COIL_ACT, X_DRIVE_ACT, X_NROWS) = range(8)
 
@@ -211,7 +213,7 @@ def _step_kernel(xpos, xmat, cvel, subtree_com, qpos, ten_length, ten_velocity, 
         if cpar[i, C_DGAS] != 0.0 or cpar[i, C_DFRIC] != 0.0:  # gas preload and smoothed Coulomb seal friction
             force += cpar[i, C_DGAS] + cpar[i, C_DFRIC] * np.tanh(vc / cpar[i, C_DVS])
         ctrl[idx[X_COIL_ACT, i]] = force
-        # Brakes (driver demand and ESC, limited by the ABS ceiling) and drive through the half-shaft.
+        # Brakes (driver demand and ESC, limited by the ABS ceiling) and drive (half-shaft or wheel motor).
         demand = controls[2] * cpar[i, C_BRAKE_SHARE] + ccstate[S_ESC + i]
         brake = min(demand, ccstate[S_CAP + i])
         if tick:  # on wheel speed against the wheel-centre speed, as ABS sees it (a lifted wheel too)
@@ -220,13 +222,15 @@ def _step_kernel(xpos, xmat, cvel, subtree_com, qpos, ten_length, ten_velocity, 
         drive = 0.0
         if idx[X_DRIVE_ACT, i] >= 0 and not esc_on and abs(omega) < cpar[i, C_WMAX]:  # rev limiter; ESC cuts the drive
             drive = controls[1] * cpar[i, C_DRIVE_SHARE]
-        # Half-shaft: +drive about the spin axis on the wheel, its reaction on the chassis (not the upright).
-        xfrc[b, 3] += drive * ax0
-        xfrc[b, 4] += drive * ax1
-        xfrc[b, 5] += drive * ax2
-        react0 -= drive * ax0
-        react1 -= drive * ax1
-        react2 -= drive * ax2
+        if vpar[V_HALF_SHAFTS] > 0.0:  # +drive about the spin axis on the wheel, its reaction on the chassis (not the upright)
+            xfrc[b, 3] += drive * ax0
+            xfrc[b, 4] += drive * ax1
+            xfrc[b, 5] += drive * ax2
+            react0 -= drive * ax0
+            react1 -= drive * ax1
+            react2 -= drive * ax2
+        elif idx[X_DRIVE_ACT, i] >= 0:  # the wheel-hinge motor: its reaction on the upright
+            ctrl[idx[X_DRIVE_ACT, i]] = drive
         row = out[i]
         row[T_FZ], row[T_FX], row[T_FY], row[T_MZ] = fz, fx, fy, mz
         row[T_KAPPA], row[T_ALPHA] = kappa, alpha
@@ -398,6 +402,7 @@ class Simulator:
         vpar[V_CP_X] = v.chassis.cg_behind_front_axle_m - aero.cp_behind_front_axle_m
         vpar[V_CP_Z] = aero.cp_height_m - v.chassis.cg_height_m
         vpar[V_DT] = self.dt
+        vpar[V_HALF_SHAFTS] = float(v.drivetrain.half_shafts)
         self._idx, self._cpar, self._vpar = idx, cpar, vpar
         self._ccpar = control_params(v, self.dt)
         self.control_state = np.zeros(S_NCOLS)

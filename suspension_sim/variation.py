@@ -3,8 +3,10 @@
 A run at ``--variation production`` or ``worn`` drives an *instance* of the nominal vehicle, drawn
 from the run's own stream ``default_rng(run_entropy(INSTANCE_STREAM, vehicle, scenario, seed))``
 (:func:`instance_for_run`). The instance's values are ground truth: they go into the run's metadata
-and the manifest, never to an estimator (estimators read the nominal TOML). ``none`` is the
-nominal car itself.
+and the manifest, never to an estimator (estimators read the nominal TOML). ``none`` is the ideal
+plant (:func:`ideal_plant`), the car as drawn: the nominal TOML with a rigid linkage, no ABS or ESC
+and the drive torque on the wheel motors (reaction on the upright). The components are the
+mismatches between that model and the car as built; production and worn switch them all on.
 
 Components (each draws from its own child stream, so switching one off leaves the others' draws):
 
@@ -21,9 +23,13 @@ Components (each draws from its own child stream, so switching one off leaves th
 * ``load_cell``: per corner gain, zero offset, thermal drift and lateral cross-talk of the strut
   load cell (applied in ``datagen.sensors``), drawn here, rated at ``LOAD_CELL_RANGE`` x the static
   strut force.
-* ``elastokinematics``: ``<axle>_bushing_rate_scale`` in the truth, a scale factor for the bushing
-  rates of a vehicle's compliance model (applied by the compliance code; this module draws it).
-* ``driveline``, ``chassis_control``: reserved names; nothing is drawn for them yet.
+* ``elastokinematics``: the TOML's ``[<axle>.compliance]`` (bushings, top mount, drop links;
+  :mod:`suspension_sim.elasto`), with the bushing rates scaled by ``<axle>_bushing_rate_scale``
+  (hardness spread; aged rubber at ``worn``); a rigid axle stays rigid.
+* ``driveline``: half-shafts from a chassis-mounted differential (``drivetrain.half_shafts``, the
+  drive reaction on the body); nothing is drawn.
+* ``chassis_control``: the TOML's ABS and ESC (``[chassis_control]``; a car without them, as the
+  FS car, has none); nothing is drawn.
 
 The distributions are data (:class:`LevelSpec`, one per level, each with its source); README
 "Vehicle variation" tabulates them.
@@ -37,6 +43,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
+from suspension_sim.elasto import rigid
 from suspension_sim.seeding import run_entropy
 from suspension_sim.trim import design_coilover_length_m
 from suspension_sim.vehicle import Axle, Hardpoints, Vehicle, VehicleFileError, validate_vehicle
@@ -98,7 +105,7 @@ _OCCUPANT = Uniform(50.0, 110.0, "Hybrid III 5th-pct female 50 kg to above the 9
 _FUEL = Uniform(0.1, 1.0, "own choice: a tenth to a full tank")
 PRODUCTION = LevelSpec(
     name="production",
-    components=("load_state", "tolerances", "damper", "load_cell", "elastokinematics"),
+    components=COMPONENTS,
     occupant_kg=_OCCUPANT,
     luggage_fraction=Uniform(0.0, 1.0, "own choice: empty to the boot limit"),
     fuel_fraction=_FUEL,
@@ -173,21 +180,29 @@ def draw_instance(nominal: Vehicle, level: str, rng: np.random.Generator, compon
     unknown = sorted(set(components or ()) - set(COMPONENTS))
     if unknown:
         raise VariationError(f"components: unknown {unknown[0]!r}; valid: {', '.join(COMPONENTS)}")
+    ideal = ideal_plant(nominal)
     if level == "none":
-        return Instance(level, nominal, {})
+        return Instance(level, ideal, {})
     spec = SPECS[level]
     active = set(spec.components if components is None else components) & set(spec.components)
     streams = dict(zip(COMPONENTS, rng.spawn(len(COMPONENTS))))
-    vehicle, truth = nominal, {}
+    vehicle, truth = ideal, {}
     for name in _APPLY:  # each component draws from its own child stream; the load state fits the as-built masses
         if name in active:
-            vehicle, part = _APPLY[name](vehicle, spec, streams[name])
+            args = (vehicle, spec, streams[name], nominal) if name in _FROM_NOMINAL else (vehicle, spec, streams[name])
+            vehicle, part = _APPLY[name](*args)
             truth.update(part)
     try:
         validate_vehicle(vehicle)
     except VehicleFileError as exc:
         raise VariationError(f"{level} instance of {nominal.name}: {exc}") from None
     return Instance(level, vehicle, truth)
+
+
+def ideal_plant(nominal: Vehicle) -> Vehicle:
+    """The car as drawn: rigid linkage, no ABS or ESC, drive torque on the wheel motors (the plant before issue 12)."""
+    return dataclasses.replace(rigid(nominal), chassis_control=dataclasses.replace(nominal.chassis_control, abs=False, esc=False),
+                               drivetrain=dataclasses.replace(nominal.drivetrain, half_shafts=False))
 
 
 # --- load state ---
@@ -346,15 +361,40 @@ def load_cell_reading_N(force_N: np.ndarray, lateral_force_N: np.ndarray, time_s
     return g * (force_N + c * lateral_force_N) + f0 + drift * -np.expm1(-(time_s - time_s[0]) / tau)
 
 
-# --- elastokinematics hook ---
+# --- elastokinematics, driveline, chassis control: the nominal car's parts the ideal plant leaves out ---
 
-def _elastokinematics(v: Vehicle, spec: LevelSpec, rng: np.random.Generator) -> tuple[Vehicle, Truth]:
-    """Draws ``<axle>_bushing_rate_scale`` for the compliance model (the schema has no bushings yet: the vehicle is unchanged)."""
-    return v, {f"{axle}_bushing_rate_scale": spec.bushing_rate_scale.draw(rng) for axle in ("front", "rear")}
+_BUSHING_RATES = ("bushing_radial_N_per_m", "bushing_axial_N_per_m", "bushing_torsional_Nm_per_rad")
 
 
-_APPLY: dict[str, Callable[[Vehicle, LevelSpec, np.random.Generator], tuple[Vehicle, Truth]]] = {  # in the order applied
-    "tolerances": _tolerances, "damper": _damper, "load_state": _load_state, "load_cell": _load_cell,
-    "elastokinematics": _elastokinematics,
+def _elastokinematics(v: Vehicle, spec: LevelSpec, rng: np.random.Generator, nominal: Vehicle) -> tuple[Vehicle, Truth]:
+    """The nominal compliance, on the nominal (compliant-trimmed) spring free length, with the bushing rates scaled by
+    ``<axle>_bushing_rate_scale`` (drawn for a rigid axle too). Applied first: the other components vary this car."""
+    truth: Truth = {}
+    axles = {}
+    for axle_name, a in v.axles.items():
+        scale = spec.bushing_rate_scale.draw(rng)
+        truth[f"{axle_name}_bushing_rate_scale"] = scale
+        n = nominal.axles[axle_name]
+        c = n.compliance
+        if c is not None:
+            c = dataclasses.replace(c, **{name: getattr(c, name) * scale for name in _BUSHING_RATES})
+        axles[axle_name] = dataclasses.replace(a, compliance=c, spring_free_length_m=n.spring_free_length_m)
+    return _with_axles(v, axles), truth
+
+
+def _driveline(v: Vehicle, spec: LevelSpec, rng: np.random.Generator, nominal: Vehicle) -> tuple[Vehicle, Truth]:
+    return dataclasses.replace(v, drivetrain=dataclasses.replace(v.drivetrain, half_shafts=nominal.drivetrain.half_shafts)), {}
+
+
+def _chassis_control(v: Vehicle, spec: LevelSpec, rng: np.random.Generator, nominal: Vehicle) -> tuple[Vehicle, Truth]:
+    return dataclasses.replace(v, chassis_control=nominal.chassis_control), {}
+
+
+Draw = Callable[[Vehicle, LevelSpec, np.random.Generator], tuple[Vehicle, Truth]]
+Restore = Callable[[Vehicle, LevelSpec, np.random.Generator, Vehicle], tuple[Vehicle, Truth]]  # ... and the nominal car
+_APPLY: dict[str, Draw | Restore] = {  # in the order applied
+    "elastokinematics": _elastokinematics, "tolerances": _tolerances, "damper": _damper, "load_state": _load_state,
+    "load_cell": _load_cell, "driveline": _driveline, "chassis_control": _chassis_control,
 }
+_FROM_NOMINAL = frozenset({"elastokinematics", "driveline", "chassis_control"})
 

@@ -183,6 +183,7 @@ class Compliance:
     top_mount_axial_N_per_m: float
     top_mount_damping_N_s_per_m: float
     drop_link_N_per_m: float
+    rigid_spring_free_length_m: float | None = None  # the free length that trims the rigid linkage to the design ride height
 
 
 @dataclass(frozen=True)
@@ -220,9 +221,13 @@ class Steering:
 
 @dataclass(frozen=True)
 class Drivetrain:
+    """Driven axle, torque and speed limits; ``half_shafts``: the drive torque comes through half-shafts from a
+    chassis-mounted differential (reaction on the body), else from a motor at the wheel hinge (reaction on the upright)."""
+
     driven_axle: str
     max_drive_torque_Nm: float  # total at the driven wheels, split equally
     max_wheel_speed_rad_per_s: float
+    half_shafts: bool = True
 
 
 @dataclass(frozen=True)
@@ -648,7 +653,8 @@ def _validate_axle(fail: "_Failer", name: str, a: Axle) -> None:
     if a.compliance is not None:
         for f in fields(Compliance):
             check = fail.non_negative if "_damping_" in f.name else fail.positive
-            check(f"{name}.compliance.{f.name}", getattr(a.compliance, f.name))
+            if getattr(a.compliance, f.name) is not None:
+                check(f"{name}.compliance.{f.name}", getattr(a.compliance, f.name))
 
 
 class _Failer:
