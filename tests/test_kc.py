@@ -250,3 +250,17 @@ def test_kc_cli_table_and_json(tmp_path):
     assert rows["front", "bump steer"]["unit"] == "deg/m" and rows["front", "Ackermann"]["unit"] == "%"
     assert rows["front", "lateral force compliance steer"]["unit"] == "deg/kN" and rows["rear", "longitudinal compliance"]["left"] > 0.0
     assert rows["rear", "roll centre height"]["left"] == pytest.approx(_g(load_vehicle("compact"))["rear", "roll centre height"].left)
+
+
+@pytest.mark.slow
+def test_kc_cli_variation_none_is_rigid_and_production_compliant(tmp_path):
+    """``--variation none`` tests the ideal plant (rigid linkage: no compliance steer), ``production`` an as-built
+    instance with the TOML's bushings (their rates scaled by the drawn factor)."""
+    steer = {}
+    for level in ("none", "production"):
+        result = CliRunner().invoke(app, ["kc", "compact", "--out", str(tmp_path / level), "--json", "--variation", level, "--seed", "2"])
+        assert result.exit_code == 0, result.output
+        rows = {(g["axle"], g["name"]): g for g in json.loads(result.stdout)["gradients"]}
+        steer[level] = [rows[axle, "lateral force compliance steer"]["left"] for axle in ("front", "rear")]
+    for rigid, built in zip(steer["none"], steer["production"]):
+        assert abs(built) > 0.01 and abs(rigid) < 0.05 * abs(built), steer

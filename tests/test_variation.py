@@ -6,6 +6,7 @@ from __future__ import annotations
 import ast
 import copy
 import dataclasses
+import hashlib
 import json
 from pathlib import Path
 
@@ -21,7 +22,8 @@ from datagen.cli import app as sim_app
 from datagen.dataset import METADATA_KEY, build_table, run_metadata, vehicle_params, write_run
 from datagen.generate import GenerateError, plan, run_task
 from datagen.sensors import SensorConfig, sample
-from scenarios.runner import simulate, spin_metrics, static_wheel_loads_N
+from scenarios.runner import run_flags, simulate, static_wheel_loads_N
+from suspension_sim.elasto import is_rigid
 from suspension_sim.mjcf import build_vehicle_xml
 from suspension_sim.simulator import T_COIL, T_CY, T_FY, T_FZ, Simulator
 from suspension_sim.validate import static_checks
@@ -30,6 +32,7 @@ from suspension_sim.variation import (
     LEVELS,
     VariationError,
     draw_instance,
+    ideal_plant,
     instance_for_run,
     instance_rng,
     load_cell_reading_N,
@@ -59,15 +62,42 @@ def test_instance_is_reproducible_from_its_seed_and_differs_across_seeds(family)
     assert alone.vehicle.chassis == compact.chassis and alone.vehicle.front.spring_rate_N_per_m == a.vehicle.front.spring_rate_N_per_m
 
 
-def test_none_is_the_nominal_vehicle(family) -> None:
+def test_none_is_the_ideal_plant_and_production_switches_the_as_built_parts_on(family) -> None:
+    """``none``: rigid linkage on the rigid trim, no ABS/ESC, drive on the wheel motors; production and worn: the TOML's
+    compliance (bushing rates scaled by the drawn factor), ABS/ESC and half-shafts; one component alone switches only its part."""
     for v in family.values():
         inst = draw_instance(v, "none", instance_rng(v.name, SCENARIO, 0))
-        assert inst.vehicle is v and inst.truth == {}
+        assert inst.vehicle == ideal_plant(v) and inst.truth == {}
+        ideal = inst.vehicle
+        assert is_rigid(ideal) and not ideal.chassis_control.abs and not ideal.chassis_control.esc and not ideal.drivetrain.half_shafts
+        assert v.drivetrain.half_shafts
+        for axle in ("front", "rear"):
+            c = v.axles[axle].compliance
+            expected = v.axles[axle].spring_free_length_m if c is None else c.rigid_spring_free_length_m
+            assert ideal.axles[axle].spring_free_length_m == expected
+        for level in ("production", "worn"):
+            built = instance_for_run(v, level, SCENARIO, 0)
+            assert built.vehicle.chassis_control == v.chassis_control and built.vehicle.drivetrain.half_shafts
+            for axle in ("front", "rear"):
+                c, b = v.axles[axle].compliance, built.vehicle.axles[axle].compliance
+                assert (c is None) == (b is None)
+                if c is not None:
+                    scale = built.truth[f"{axle}_bushing_rate_scale"]
+                    assert b.bushing_radial_N_per_m == pytest.approx(scale * c.bushing_radial_N_per_m)
+                    assert b.bushing_torsional_Nm_per_rad == pytest.approx(scale * c.bushing_torsional_Nm_per_rad)
+                    assert b.top_mount_axial_N_per_m == c.top_mount_axial_N_per_m and b.drop_link_N_per_m == c.drop_link_N_per_m
+                    assert (0.75 <= scale <= 0.85) if level == "worn" else (0.9 <= scale <= 1.1)
+    car = family["city_car"]
+    only = {name: instance_for_run(car, "production", SCENARIO, 0, components=[name]).vehicle for name in COMPONENTS[4:]}
+    assert not is_rigid(only["elastokinematics"]) and only["elastokinematics"].chassis_control == ideal_plant(car).chassis_control
+    assert only["driveline"] == dataclasses.replace(ideal_plant(car), drivetrain=car.drivetrain)
+    assert only["chassis_control"] == dataclasses.replace(ideal_plant(car), chassis_control=car.chassis_control)
     with pytest.raises(VariationError, match="variation: got 'used'"):
         draw_instance(family["compact"], "used", np.random.default_rng(0))
     with pytest.raises(VariationError, match="components: unknown 'paint'"):
         draw_instance(family["compact"], "production", np.random.default_rng(0), components=["paint"])
-    assert LEVELS == ("none", "production", "worn") and COMPONENTS[:4] == ("load_state", "tolerances", "damper", "load_cell")
+    assert LEVELS == ("none", "production", "worn")
+    assert COMPONENTS == ("load_state", "tolerances", "damper", "load_cell", "elastokinematics", "driveline", "chassis_control")
 
 
 def test_fs_car_varies_driver_and_fuel_only(family) -> None:
@@ -130,7 +160,7 @@ def _table_without_metadata(path: Path):
 
 
 def test_none_gives_the_nominal_runs_byte_identical_and_production_differs(tmp_path: Path, family) -> None:
-    """``none`` through the generation equals the nominal path with the variation machinery bypassed."""
+    """``none`` through the generation equals the ideal plant's run with the variation machinery bypassed."""
     v = family["compact"]
     files = {}
     for level in ("none", "production"):
@@ -141,10 +171,10 @@ def test_none_gives_the_nominal_runs_byte_identical_and_production_differs(tmp_p
         meta = json.loads(pq.read_schema(task.path).metadata[METADATA_KEY])
         assert meta["variation"] == level and meta["instance_truth"] == entry["instance_truth"]
         assert meta["vehicle_params"] == json.loads(json.dumps(vehicle_params(v)))  # the nominal car, whatever the level
-    raw = simulate(v, SCENARIO, 1, duration_s=1.0)
-    sampled = sample(raw, v, SensorConfig())
+    raw = simulate(ideal_plant(v), SCENARIO, 1, duration_s=1.0)
+    sampled = sample(raw, v, SensorConfig(), plant=ideal_plant(v))
     keys = {"run_id": task.run_id, "vehicle": "compact", "scenario": SCENARIO, "group": "emergency", "seed": 1}
-    bypass = build_table({**keys, **sampled.columns}, {**run_metadata(raw, v, sampled, SensorConfig()), **spin_metrics(raw)})
+    bypass = build_table({**keys, **sampled.columns}, {**run_metadata(raw, v, sampled, SensorConfig()), **run_flags(raw)})
     write_run(tmp_path / "bypass.parquet", bypass)
     nominal = _table_without_metadata(files["none"])
     assert nominal.equals(_table_without_metadata(tmp_path / "bypass.parquet"))
@@ -152,10 +182,40 @@ def test_none_gives_the_nominal_runs_byte_identical_and_production_differs(tmp_p
     assert not np.array_equal(produced["fl_fz_N"].to_numpy(), nominal["fl_fz_N"].to_numpy())
 
 
+# Digests of the noise-free columns (truth and ``_clean`` twins) of sampled 1 s runs, computed on commit 82b19a6 (before
+# issue 12's compliance, ABS/ESC and half-shafts) with ``simulate(load_vehicle(name), ...)`` -> ``sample``: (columns, sha256).
+# At that commit the noisy columns matched too; they are left out because the per-run noise seeding changes separately.
+PRE_ISSUE_12 = {
+    ("city_car", "fishhook", 3): (101, "dbe4bcee601e69a300ec2dda596b1625de0531c56fd7cbcc0da789b97aafa5d2"),
+    ("fs_car", "skidpad_figure8", 1): (101, "60d350383c63ece23f193aa72bbde4a72f936163c4e2442257138ac329132c69"),
+}
+
+
+def noise_free_digest(columns: dict[str, np.ndarray]) -> tuple[int, str]:
+    """sha256 over the names and bytes of the columns without a ``_clean`` twin (truth) and of the twins, sorted by name."""
+    noisy = {k.replace("_clean", "") for k in columns if "_clean" in k}
+    digest = hashlib.sha256()
+    keep = sorted(k for k in columns if k not in noisy)
+    for k in keep:
+        digest.update(k.encode())
+        digest.update(np.ascontiguousarray(np.asarray(columns[k])).tobytes())
+    return len(keep), digest.hexdigest()
+
+
+@pytest.mark.parametrize("run", list(PRE_ISSUE_12))
+def test_none_reproduces_the_datasets_from_before_issue_12(family, run) -> None:
+    """``none`` through ``instance_for_run`` -> simulate -> sample (as ``datagen.generate`` does) gives the pre-issue-12 bytes."""
+    name, scenario, seed = run
+    v = family[name]
+    inst = instance_for_run(v, "none", scenario, seed)
+    raw = simulate(inst.vehicle, scenario, seed, duration_s=1.0)
+    assert noise_free_digest(sample(raw, v, SensorConfig(), inst.truth, plant=inst.vehicle).columns) == PRE_ISSUE_12[run]
+
+
 def test_load_cell_model_is_what_the_strut_force_channel_reads(family) -> None:
     v = family["compact"]
     inst = instance_for_run(v, "worn", SCENARIO, 2, components=["load_cell"])
-    assert inst.vehicle == v
+    assert inst.vehicle == ideal_plant(v)
     raw = simulate(v, SCENARIO, 2, duration_s=1.0)
     plain, cell = sample(raw, v), sample(raw, v, instance_truth=inst.truth)
     t = plain.columns["time_s"]
@@ -184,7 +244,7 @@ def test_damper_gas_force_is_applied_and_keeps_ride_height(family) -> None:
     gas = inst.vehicle.front.damper.gas_force_N
     assert gas / v.front.spring_rate_N_per_m > 0.002  # would sag more than 2 mm if the gas force were lost
     coil = []
-    for vehicle in (v, inst.vehicle):
+    for vehicle in (ideal_plant(v), inst.vehicle):
         sim = Simulator.from_schema(vehicle)
         sim.settle(3.0)
         coil.append((sim.tire_state[:, T_COIL].copy(), sim.data.qpos[2]))
@@ -215,6 +275,7 @@ def test_estimators_never_see_instance_truth(family) -> None:
     (sim_app, ["generate", "--group", "emergency", "--variation", "used"]),
     (sim_app, ["record", "--scenario", SCENARIO, "--vehicle", "compact", "--out", "x.rrd", "--variation", "used"]),
     (sim_app, ["validate", "compact", "--variation", "used"]),
+    (sim_app, ["kc", "compact", "--out", "x", "--variation", "used"]),
     (bench_app, ["run", "--variation", "used"]),
 ])
 def test_bad_variation_exits_2_with_one_line(args) -> None:
