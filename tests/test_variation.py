@@ -58,7 +58,9 @@ def test_instance_is_reproducible_from_its_seed_and_differs_across_seeds(family)
     assert worn.truth["front_damper_force_scale"] < 0.9 <= a.truth["front_damper_force_scale"]
     # One component switched off leaves the others' draws as they were (the attribution study).
     alone = instance_for_run(compact, "production", SCENARIO, 3, components=["tolerances"])
-    assert alone.truth == {k: v for k, v in a.truth.items() if k in alone.truth} and "payload_kg" not in alone.truth
+    derived = {f"{axle}_spring_free_length_m" for axle in ("front", "rear")}  # from the base car's trim: rigid without elastokinematics
+    assert {k: v for k, v in alone.truth.items() if k not in derived} == {k: v for k, v in a.truth.items() if k in alone.truth and k not in derived}
+    assert "payload_kg" not in alone.truth and alone.truth.keys() >= derived
     assert alone.vehicle.chassis == compact.chassis and alone.vehicle.front.spring_rate_N_per_m == a.vehicle.front.spring_rate_N_per_m
 
 
