@@ -242,7 +242,7 @@ def run(
     workers: int | None = typer.Option(None, "--workers", help="Generation runs and (estimator, seed) trainings at a time "
                                        "(default: the preset's generation, trainings one at a time)."),
     variation: str | None = option(None, "--variation", names=VARIATION,
-                                   help="As-built vehicle instance per generated run: none (the nominal car), production "
+                                   help="As-built vehicle instance per generated run: none (the ideal plant: rigid, no ABS/ESC, drive on the wheel motors), production "
                                    "(the default) or worn."),
 ) -> None:
     """Train every chosen estimator once per seed, score it on the test split, print and write the tables."""
