@@ -25,7 +25,7 @@ from datagen.sensors import SensorConfig, sample
 from scenarios.runner import run_flags, simulate, static_wheel_loads_N
 from suspension_sim.elasto import is_rigid
 from suspension_sim.mjcf import build_vehicle_xml
-from suspension_sim.simulator import T_COIL, T_CY, T_FY, T_FZ, Simulator
+from suspension_sim.simulator import T_COIL, T_CY, T_DRIVE, T_FY, T_FZ, Controls, Simulator
 from suspension_sim.validate import static_checks
 from suspension_sim.variation import (
     COMPONENTS,
@@ -314,3 +314,22 @@ def test_the_level_keys_the_benchmark_dataset_cache() -> None:
     assert spec.variation == "production"
     none = dataclasses.replace(spec, variation="none")
     assert config_hash(none) != config_hash(spec) and "variation none" in describe(none)
+
+
+def test_driveline_switch_moves_the_drive_reaction_from_the_upright_to_the_body(family) -> None:
+    """Without half-shafts the drive torque is the wheel motor's (reaction on the upright); with them the motors stay at
+    zero and the torque is applied to the wheel body (its reaction on the chassis)."""
+    v = family["city_car"]
+    torque = 0.5 * v.drivetrain.max_drive_torque_Nm
+    for half_shafts in (False, True):
+        car = dataclasses.replace(ideal_plant(v), drivetrain=dataclasses.replace(v.drivetrain, half_shafts=half_shafts))
+        sim = Simulator.from_schema(car)
+        sim.set_controls(Controls(0.0, torque, 0.0))
+        sim.step(5)
+        motors = [sim.model.actuator(f"{c}_drive").id for c in ("fl", "fr")]
+        on_body = np.linalg.norm(sim.data.xfrc_applied[sim.chassis_id, 3:])  # at rest no aero moment: the drive reaction alone
+        assert np.allclose(sim.tire_state[:2, T_DRIVE], torque / 2.0)
+        if half_shafts:
+            assert np.all(sim.data.ctrl[motors] == 0.0) and on_body == pytest.approx(torque, rel=1e-2)
+        else:
+            assert np.allclose(sim.data.ctrl[motors], torque / 2.0) and on_body < 1e-6 * torque
