@@ -93,6 +93,7 @@ def build(vehicle: str = typer.Argument("all", help=f"{VEHICLE_HELP}, comma list
 def trim(vehicle: str = typer.Argument(..., help=f"{VEHICLE_HELP}."),
          write: bool = typer.Option(False, "--write", help="Rewrite spring_free_length_m in the TOML.")) -> None:
     """Spring free lengths that put the static ride height at the design hardpoints."""
+    from suspension_sim.elasto import is_rigid, rigid
     from suspension_sim.trim import (
         design_coilover_length_m,
         static_coilover_lengths_m,
@@ -106,6 +107,11 @@ def trim(vehicle: str = typer.Argument(..., help=f"{VEHICLE_HELP}."),
     for axle in ("front", "rear"):
         typer.echo(f"{axle}: spring_free_length_m {v.axles[axle].spring_free_length_m:.5f} -> {trimmed.axles[axle].spring_free_length_m:.5f} "
                    f"(static {static[axle]:.5f}, design {design_coilover_length_m(v, axle):.5f})")
+    if not is_rigid(v):  # the ideal plant's free lengths are kept as they were before issue 12 (never written)
+        before, trimmed_rigid = rigid(v), trim_free_lengths(rigid(v))
+        for axle in ("front", "rear"):
+            typer.echo(f"{axle}: rigid_spring_free_length_m {before.axles[axle].spring_free_length_m:.5f} (kept; trim: "
+                       f"{trimmed_rigid.axles[axle].spring_free_length_m:.5f})")
     if write:
         write_free_lengths(v.source, trimmed)
         typer.echo(f"updated {v.source}")

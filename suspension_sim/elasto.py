@@ -34,8 +34,8 @@ def is_rigid(vehicle: Vehicle) -> bool:
 
 
 def rigid(vehicle: Vehicle) -> Vehicle:
-    """The vehicle with every bushing, top mount and drop link rigid (the rod-end linkage), on the spring free
-    lengths trimmed for it (``compliance.rigid_spring_free_length_m``, where given) so it sits at the design height."""
+    """The vehicle with every bushing, top mount and drop link rigid (the rod-end linkage), on the rigid linkage's spring
+    free lengths (``compliance.rigid_spring_free_length_m``, where given; the compliant car's trim would sit it lower)."""
     return dataclasses.replace(vehicle, front=_rigid_axle(vehicle.front), rear=_rigid_axle(vehicle.rear))
 
 

@@ -183,7 +183,9 @@ class Compliance:
     top_mount_axial_N_per_m: float
     top_mount_damping_N_s_per_m: float
     drop_link_N_per_m: float
-    rigid_spring_free_length_m: float | None = None  # the free length that trims the rigid linkage to the design ride height
+    # The spring free length of the rigid linkage (elasto.rigid, the ideal plant of --variation none): the TOML's value from
+    # before issue 12, kept so that none reproduces those runs (the trim of today's rigid model differs by < 0.5 mm).
+    rigid_spring_free_length_m: float | None = None
 
 
 @dataclass(frozen=True)
