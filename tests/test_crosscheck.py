@@ -71,7 +71,7 @@ def test_pinocchio_state_conversion_reproduces_mujoco_frames_and_velocities(fami
 
 
 def test_validate_cli_adds_the_per_corner_rows(monkeypatch):
-    monkeypatch.setattr("suspension_sim.validate.validate_vehicle_model", lambda vehicle: [])
+    monkeypatch.setattr("suspension_sim.validate.validate_vehicle_model", lambda vehicle, in_memory=False: [])
     monkeypatch.setattr("suspension_sim.crosscheck.crosscheck", lambda vehicle: _agreement(vehicle.name))
     result = CliRunner().invoke(app, ["validate", "fs_car", "--pinocchio", "--json"])
     assert result.exit_code == 0, result.output
