@@ -245,7 +245,7 @@ def run(
     workers: int | None = typer.Option(None, "--workers", help="Generation runs and (estimator, seed) trainings at a time "
                                        "(default: the preset's generation, trainings one at a time)."),
     variation: str | None = option(None, "--variation", names=VARIATION,
-                                   help="As-built vehicle instance per generated run: none (the nominal car), production "
+                                   help="As-built vehicle instance per generated run: none (the ideal plant: rigid, no ABS/ESC, drive on the wheel motors), production "
                                    "(the default) or worn."),
     inputs: str = option("full", "--inputs", names=INPUTS, help="What every estimator may read: full (the paper's channels, IMU, "
                          "wheel speeds, rack, vehicle speed), paper (the paper's 37 channels) or no-load-cell (full without the strut forces)."),

@@ -241,8 +241,10 @@ def _filter_decimate(sos: np.ndarray, step: int, channels: dict[str, np.ndarray]
     return out
 
 
-def sample(raw: RawRun, vehicle: Vehicle, config: SensorConfig = SensorConfig(), instance_truth: Mapping[str, Any] | None = None) -> SampledRun:
-    """Filter, decimate and corrupt one raw 1 kHz run into the output-rate columns (module docstring).
+def sample(raw: RawRun, vehicle: Vehicle, config: SensorConfig = SensorConfig(), instance_truth: Mapping[str, Any] | None = None,
+           plant: Vehicle | None = None) -> SampledRun:
+    """Filter, decimate and corrupt one raw 1 kHz run into the output-rate columns (module docstring); ``plant``: the
+    car the run simulated, where it is not ``vehicle`` (an as-built instance: its top mounts give the strut force).
 
     ``instance_truth`` (an as-built instance's truth, :mod:`suspension_sim.variation`) adds each strut load
     cell's error (:func:`~suspension_sim.variation.load_cell_reading_N`) to the measured strut force before noise."""
@@ -257,7 +259,7 @@ def sample(raw: RawRun, vehicle: Vehicle, config: SensorConfig = SensorConfig(),
     sos, info = anti_alias(rate, config)
     if len(time) <= 3 * (2 * len(sos) + 1):
         raise ValueError(f"run {raw.scenario_name}/{raw.vehicle_name}/{raw.seed}: time_s: {len(time)} samples is too short to filter")
-    meas, tru = measurands(raw, vehicle), truth(raw)
+    meas, tru = measurands(raw, vehicle, plant), truth(raw)
     by_name = _filter_decimate(sos, step, {**meas, **tru})
     out: dict[str, np.ndarray] = {TIME_KEY: time[::step].copy()}
     truth_values = instance_truth or {}
