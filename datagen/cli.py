@@ -16,7 +16,7 @@ from rich.table import Table
 
 from datagen.choices import OneOf, add_version_option, fail, option
 from suspension_sim.variation import LEVELS
-from suspension_sim.vehicle import VehicleFileError, load_vehicle, vehicle_names
+from suspension_sim.vehicle import Vehicle, VehicleFileError, load_vehicle, vehicle_names
 
 if TYPE_CHECKING:
     from datagen.generate import GenerateResult
@@ -130,20 +130,13 @@ def validate(vehicle: str = typer.Argument("all", help=f"{VEHICLE_HELP}, comma l
              scenario: str = typer.Option("fishhook", "--scenario", help="Scenario of the run whose instance is checked (with --variation).")) -> None:
     """Static loads, loop closure at rest and on a rough road, and wheel rates, per vehicle (or per as-built instance)."""
     from suspension_sim.validate import pinocchio_checks, validate_vehicle_model
-    from suspension_sim.variation import VariationError, instance_for_run
 
     results = []
     chosen = _vehicles(vehicle)
     if seed < 0:
         fail(f"seed: must be >= 0, got {seed}")
     for nominal in chosen:  # a vehicle without a committed MJCF gets one in the cache (Simulator); an instance is built in memory
-        v = nominal
-        if variation is not None:
-            try:
-                v = instance_for_run(nominal, variation, scenario, seed).vehicle
-            except VariationError as exc:
-                fail(str(exc))
-                raise
+        v = nominal if variation is None else _instance(nominal, variation, scenario, seed)
         checks = validate_vehicle_model(v, in_memory=variation is not None) + (pinocchio_checks(v) if pinocchio else [])
         results.append({"vehicle": v.name, "checks": [c.to_dict() for c in checks], "passed": all(c.passed for c in checks)})
         if not as_json:
@@ -158,6 +151,17 @@ def validate(vehicle: str = typer.Argument("all", help=f"{VEHICLE_HELP}, comma l
         raise typer.Exit(1)
 
 
+def _instance(nominal: Vehicle, variation: str, scenario: str, seed: int) -> Vehicle:
+    """The as-built vehicle of run (nominal, scenario, seed) at ``variation``; a bad draw is one line, exit 2."""
+    from suspension_sim.variation import VariationError, instance_for_run
+
+    try:
+        return instance_for_run(nominal, variation, scenario, seed).vehicle
+    except VariationError as exc:
+        fail(str(exc))
+        raise
+
+
 @app.command()
 def kc(vehicle: str = typer.Argument(..., help=f"{VEHICLE_HELP}."),
        out: str = typer.Option(..., "--out", help="Directory for the CSV tables and PNG plots."),
@@ -167,17 +171,11 @@ def kc(vehicle: str = typer.Argument(..., help=f"{VEHICLE_HELP}."),
        scenario: str = typer.Option("kc", "--scenario", help="Scenario name the instance stream is keyed on (with --variation).")) -> None:
     """K&C report (Adams Car style, deg and mm, left and right): parallel and opposite wheel travel, rack travel, gradients."""
     from suspension_sim.kc import gradient_table, write_report
-    from suspension_sim.variation import VariationError, instance_for_run
-
     (v,) = _vehicles(vehicle)
     if seed < 0:
         fail(f"seed: must be >= 0, got {seed}")
     if variation is not None:
-        try:
-            v = instance_for_run(v, variation, scenario, seed).vehicle
-        except VariationError as exc:
-            fail(str(exc))
-            raise
+        v = _instance(v, variation, scenario, seed)
     table = gradient_table(v)
     for path in write_report(v, out, table):
         typer.echo(f"wrote {path}", err=as_json)
@@ -212,7 +210,6 @@ def perf(vehicle: str = typer.Option("fs_car", "--vehicle", help=f"{VEHICLE_HELP
     from scenarios import registry
     from suspension_sim.mjcf import build_vehicle_xml
     from suspension_sim.perf import measure
-    from suspension_sim.variation import instance_for_run
 
     (nominal,) = _vehicles(vehicle)
     if seed < 0:
@@ -221,7 +218,7 @@ def perf(vehicle: str = typer.Option("fs_car", "--vehicle", help=f"{VEHICLE_HELP
         result = measure(nominal)
     else:
         scenario = next(n for n in registry.names() if registry.get(n).meant_for(nominal))
-        v = instance_for_run(nominal, variation, scenario, seed).vehicle
+        v = _instance(nominal, variation, scenario, seed)
         result = measure(v, model=mujoco.MjModel.from_xml_string(build_vehicle_xml(v)))
     if as_json:
         typer.echo(json.dumps(result.to_dict(), indent=2))
