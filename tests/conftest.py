@@ -10,6 +10,8 @@ for the physics-informed estimators: ``Fz = MR * F_strut + m_u * a_unsprung_z`` 
 
 from __future__ import annotations
 
+import contextlib
+
 from collections.abc import Callable, Iterator
 from functools import lru_cache
 from pathlib import Path
@@ -180,3 +182,25 @@ def no_mujoco_log_file():
     yield
     after = path.stat().st_mtime_ns if path.exists() else None
     assert after == before, f"a test wrote {path}"
+
+
+class RecordingDisplay:
+    """A benchmark display that keeps its lines (no bars)."""
+
+    def __init__(self) -> None:
+        self.lines: list[str] = []
+
+    def log(self, message: str) -> None:
+        self.lines.append(message)
+
+    def generation(self, description: str):
+        return contextlib.nullcontext(None)
+
+    def training(self, description: str):
+        return contextlib.nullcontext(None)
+
+
+@pytest.fixture
+def recording_display() -> type[RecordingDisplay]:
+    """The class of a display that records the benchmark's log lines: ``display = recording_display()``."""
+    return RecordingDisplay

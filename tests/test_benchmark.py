@@ -236,28 +236,8 @@ def test_an_unusable_rerun_fails_before_any_work(tmp_path: Path, monkeypatch: py
     assert not (tmp_path / "data").exists() and not (tmp_path / "out").exists()
 
 
-class _Lines:
-    """A benchmark display that keeps its lines (no bars)."""
-
-    def __init__(self) -> None:
-        self.lines: list[str] = []
-
-    def log(self, message: str) -> None:
-        self.lines.append(message)
-
-    def generation(self, description: str):
-        from contextlib import nullcontext
-
-        return nullcontext(None)
-
-    def training(self, description: str):
-        from contextlib import nullcontext
-
-        return nullcontext(None)
-
-
 @pytest.mark.slow
-def test_parallel_runs_match_the_serial_run(tmp_path: Path) -> None:
+def test_parallel_runs_match_the_serial_run(tmp_path: Path, recording_display) -> None:
     """Generation and pairs on 2 local processes, then one after another here, then on a local Ray: the same
     results table (every pair seeded on its own, epoch-bound: the smoke preset's minute cap lifted)."""
     from benchmark import presets
@@ -268,7 +248,7 @@ def test_parallel_runs_match_the_serial_run(tmp_path: Path) -> None:
     names = ["static", "sllm", "ekf", "lstm", "bpinn", "dbpnet"]
 
     def bench(out: str, names: list[str], **execution) -> tuple[pd.DataFrame, list[str]]:
-        lines = _Lines()
+        lines = recording_display()
         config = RunConfig("run", presets.scenarios("emergency"), preset, presets.candidates(names), (0, 1), "runs",
                            tmp_path / out, tmp_path / "data", **execution)
         return run(config, lines), lines.lines

@@ -25,24 +25,6 @@ pytestmark = pytest.mark.usefixtures("one_torch_thread")
 TRIAL = {"max_epochs": 2, "max_minutes": 10.0, "hidden": (8, 8), "physics_loss": False, "inputs": "paper"}
 
 
-class _Lines:
-    def __init__(self) -> None:
-        self.lines: list[str] = []
-
-    def log(self, message: str) -> None:
-        self.lines.append(message)
-
-    def generation(self, description: str):
-        from contextlib import nullcontext
-
-        return nullcontext()
-
-    def training(self, description: str):
-        from contextlib import nullcontext
-
-        return nullcontext()
-
-
 def test_every_learned_estimator_has_a_search_space():
     learned = {"lstm", "pinn", "apinn", "bpinn", "dbpnet"}
     assert learned <= set(hp.SEARCH_SPACES) <= set(estimators.available())
@@ -78,7 +60,7 @@ def test_search_picks_the_better_of_two_configs(small_frames, monkeypatch, rmse)
 
 
 @pytest.mark.slow
-def test_selection_never_reads_a_test_frame(tmp_path: Path, monkeypatch: pytest.MonkeyPatch):
+def test_selection_never_reads_a_test_frame(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, recording_display):
     """A spy on the data loader and on the search: until every search has finished no test run is read, the search sees
     train and validation runs only; the test runs are read after it. The chosen config is in the summary and is the
     trained pair's; a rerun reuses the search."""
@@ -102,7 +84,7 @@ def test_selection_never_reads_a_test_frame(tmp_path: Path, monkeypatch: pytest.
                                  budget=Budget(max_epochs=1, max_minutes=None), search_budget=Budget(max_epochs=1, max_minutes=None))
     config = RunConfig("run", presets.scenarios("emergency"), preset, presets.candidates(["static", "pinn"]), (0,), "runs",
                        tmp_path / "out", tmp_path / "data")
-    run(config, _Lines())
+    run(config, recording_display())
     test_runs = set(json.loads((tmp_path / "out" / "splits.json").read_text())["test"])
     end = events.index(("searched", None))
     assert all(not (ids & test_runs) for _, ids in events[:end]), "a test run was read before the selection ended"
@@ -113,17 +95,17 @@ def test_selection_never_reads_a_test_frame(tmp_path: Path, monkeypatch: pytest.
     assert summary["inputs"] == "full" and summary["search"]["pinn"]["trials"] == 2 and set(chosen) == {"hidden", "lr", "w_d"}
     pair = json.loads(res.Layout(tmp_path / "out").pair("pinn", 0, ".json").read_text())
     assert {k: pair["config"][k] for k in chosen} == chosen and "Hyperparameter search" in (tmp_path / "out" / "report.md").read_text()
-    lines = _Lines()
+    lines = recording_display()
     run(config, lines)
     assert any("pinn: search kept from pinn.json" in line for line in lines.lines) and not any("searching" in line for line in lines.lines)
 
 
 @pytest.mark.slow
-def test_no_load_cell_lists_the_estimators_that_need_it_as_not_applicable(tmp_path: Path):
+def test_no_load_cell_lists_the_estimators_that_need_it_as_not_applicable(tmp_path: Path, recording_display):
     preset = dataclasses.replace(PRESETS["smoke"], vehicles=("compact",), duration_s=3.0, search_trials=0)
     config = RunConfig("run", presets.scenarios("emergency"), preset, presets.candidates(["static", "sllm", "ekf"]), (0,), "runs",
                        tmp_path / "out", tmp_path / "data", inputs="no-load-cell")
-    table = run(config, _Lines())
+    table = run(config, recording_display())
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())
     assert set(summary["not_applicable"]) == {"sllm", "ekf"} and "fl_strut_force_N" in summary["not_applicable"]["ekf"]
     assert set(table.estimator) == {"static"}
