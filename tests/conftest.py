@@ -11,7 +11,6 @@ for the physics-informed estimators: ``Fz = MR * F_strut + m_u * a_unsprung_z`` 
 from __future__ import annotations
 
 import contextlib
-
 from collections.abc import Callable, Iterator
 from functools import lru_cache
 from pathlib import Path
