@@ -10,7 +10,17 @@ all test samples and all four wheels).
 * ``crps``: mean continuous ranked probability score of N(mu, sigma^2), closed form
   sigma [z (2 Phi(z) - 1) + 2 phi(z) - 1/sqrt(pi)], z = (y - mu)/sigma (N).
 * ``coverage_<p>``: fraction of truths inside the central p % interval mu +- z_p sigma,
-  ``width_<p>`` its mean width 2 z_p sigma (N).
+  ``width_<p>`` its mean width 2 z_p sigma (N), at p = 50, 80, 90, 95.
+* ``ece``: expected calibration error, the mean over the nominal levels 5, 10, ..., 95 % of
+  |observed coverage - nominal| of the central intervals.
+* ``pit``: probability integral transform F(y) of every truth (a histogram of it is flat when
+  calibrated).
+
+A calibrated (non-Gaussian) predictive distribution (:mod:`estimators.calibration`) is scored the
+same way through its own intervals and quantiles: coverage and width from its central intervals,
+PIT from its CDF, CRPS by the quantile score, CRPS = 2 int_0^1 QS_tau d tau with the pinball loss
+QS_tau = (1{y < q_tau} - tau)(q_tau - y), by the midpoint rule on :data:`CRPS_QUANTILES` levels,
+and the NLL of its Gaussian-equivalent std.
 * ``nees``: normalised estimation error squared (y - mu)^T P^-1 (y - mu) per sample with the
   diagonal covariance P = diag(sigma^2), averaged over samples; its expected value for a
   consistent filter is the number of wheels pooled (4 for all, 1 per wheel).
@@ -25,11 +35,15 @@ import numpy as np
 from scipy import special, stats
 
 from benchmark.results import ALL
+from estimators.calibration import GaussianPredictive, Predictive
 from suspension_sim.mjcf import CORNERS
 
-COVERAGE_LEVELS = (0.90, 0.95)
+COVERAGE_LEVELS = (0.50, 0.80, 0.90, 0.95)
+ECE_LEVELS = tuple(round(0.05 * k, 2) for k in range(1, 20))  # 5 %, 10 %, ..., 95 %: the reliability diagram's levels
+CRPS_QUANTILES = 200  # midpoint levels of the quantile-score CRPS of a non-Gaussian predictive distribution
+PIT_BINS = 20
 POINT_METRICS = ("rmse", "max_error")
-PROBABILISTIC_METRICS = ("nll", "crps", "coverage_90", "width_90", "coverage_95", "width_95")
+PROBABILISTIC_METRICS = ("nll", "crps", "ece", *(f"{k}_{round(100 * p)}" for p in COVERAGE_LEVELS for k in ("coverage", "width")))
 # Estimators that are recursive state estimators: NEES (filter consistency) is theirs alone.
 FILTERS = frozenset({"ekf"})
 
@@ -62,10 +76,52 @@ def interval_z(level: float) -> float:
 
 
 def coverage(truth: np.ndarray, mean: np.ndarray, std: np.ndarray, level: float) -> tuple[float, float]:
-    """(fraction of truths inside the central ``level`` interval, its mean width in N)."""
-    half = interval_z(level) * np.asarray(std, float)
-    inside = np.abs(np.asarray(truth, float) - np.asarray(mean, float)) <= half
+    """(fraction of truths inside the central ``level`` interval of N(mean, std^2), its mean width in N)."""
+    return interval_coverage(truth, GaussianPredictive(np.asarray(mean, float), np.asarray(std, float)), level)
+
+
+def interval_coverage(truth: np.ndarray, dist: Predictive, level: float) -> tuple[float, float]:
+    """(fraction of truths inside the central ``level`` interval of ``dist``, its mean width in N)."""
+    half = dist.half_width(level)
+    inside = np.abs(np.asarray(truth, float) - dist.mean) <= half
     return float(np.mean(inside)), float(np.mean(2.0 * half))
+
+
+def reliability(truth: np.ndarray, dist: Predictive, levels: Sequence[float] = ECE_LEVELS) -> np.ndarray:
+    """Observed coverage of the central interval at each nominal level (the reliability diagram)."""
+    return np.array([interval_coverage(truth, dist, p)[0] for p in levels])
+
+
+def ece(truth: np.ndarray, dist: Predictive, levels: Sequence[float] = ECE_LEVELS) -> float:
+    """Mean over ``levels`` of |observed - nominal coverage|."""
+    return float(np.mean(np.abs(reliability(truth, dist, levels) - np.asarray(levels, float))))
+
+
+def pit(truth: np.ndarray, dist: Predictive) -> np.ndarray:
+    """F(y) of every truth under its predictive distribution."""
+    return dist.cdf(np.asarray(truth, float))
+
+
+def pit_histogram(truth: np.ndarray, dist: Predictive, bins: int = PIT_BINS) -> np.ndarray:
+    """Counts of the PIT values in ``bins`` equal bins of [0, 1]."""
+    return np.histogram(np.clip(pit(truth, dist), 0.0, 1.0), bins=bins, range=(0.0, 1.0))[0]
+
+
+def crps_quantile(truth: np.ndarray, dist: Predictive, n: int = CRPS_QUANTILES) -> float:
+    """Mean CRPS by the quantile score, 2 int_0^1 QS_tau d tau, midpoint rule on ``n`` levels (module docstring)."""
+    y = np.asarray(truth, float)
+    total = np.zeros_like(y)
+    for tau in (np.arange(n) + 0.5) / n:
+        q = dist.quantile(float(tau))
+        total += ((y < q).astype(float) - tau) * (q - y)
+    return float(np.mean(2.0 * total / n))
+
+
+def crps(truth: np.ndarray, dist: Predictive) -> float:
+    """Mean CRPS: closed form for a Gaussian, the quantile score otherwise."""
+    if isinstance(dist, GaussianPredictive):
+        return crps_gaussian(truth, dist.mean, dist.std)
+    return crps_quantile(truth, dist)
 
 
 def nees(truth: np.ndarray, mean: np.ndarray, std: np.ndarray) -> float:
@@ -84,44 +140,52 @@ def metric_names(estimator: str, probabilistic: bool) -> tuple[str, ...]:
     return names
 
 
-def evaluate(truth: np.ndarray, mean: np.ndarray, std: np.ndarray | None, names: Sequence[str]) -> dict[str, float]:
-    """``names`` metrics of one slice of predictions."""
+def evaluate(truth: np.ndarray, mean: np.ndarray, std: np.ndarray | None, names: Sequence[str],
+             dist: Predictive | None = None) -> dict[str, float]:
+    """``names`` metrics of one slice of predictions; ``dist`` (default N(mean, std^2)) for the uncertainty metrics."""
     values: dict[str, float] = {}
+    if dist is None and std is not None:
+        dist = GaussianPredictive(np.asarray(mean, float), np.asarray(std, float))
     for name in names:
         if name == "rmse":
             values[name] = rmse(truth, mean)
         elif name == "max_error":
             values[name] = max_error(truth, mean)
-        elif std is None:
+        elif dist is None:
             raise ValueError(f"metric '{name}' needs a standard deviation (a probabilistic estimator)")
         elif name == "nll":
-            values[name] = gaussian_nll(truth, mean, std)
+            values[name] = gaussian_nll(truth, mean, dist.std)
         elif name == "crps":
-            values[name] = crps_gaussian(truth, mean, std)
+            values[name] = crps(truth, dist)
+        elif name == "ece":
+            values[name] = ece(truth, dist)
         elif name.startswith(("coverage_", "width_")):
             level = int(name.split("_")[1]) / 100.0
-            cov, width = coverage(truth, mean, std, level)
+            cov, width = interval_coverage(truth, dist, level)
             values[name] = cov if name.startswith("coverage_") else width
         elif name == "nees":
-            values[name] = nees(truth, mean, std)
+            values[name] = nees(truth, mean, dist.std)
         else:
             raise ValueError(f"unknown metric '{name}'; valid: {', '.join(POINT_METRICS + PROBABILISTIC_METRICS + ('nees',))}")
     return values
 
 
 def score(truth: np.ndarray, mean: np.ndarray, std: np.ndarray | None, vehicles: np.ndarray,
-          names: Sequence[str], **keys: Any) -> list[dict[str, Any]]:
+          names: Sequence[str], dist: Predictive | None = None, **keys: Any) -> list[dict[str, Any]]:
     """Results-table rows: every metric for all test vehicles pooled and each one, all wheels pooled and each.
 
     ``truth``, ``mean``, ``std``: (samples, 4) in wheel order fl, fr, rl, rr; ``vehicles``: (samples,)
-    vehicle names; ``keys``: the remaining columns (estimator, scenario, split, seed).
+    vehicle names; ``dist``: a calibrated predictive distribution (default N(mean, std^2));
+    ``keys``: the remaining columns (estimator, scenario, split, seed).
     """
+    if dist is None and std is not None:
+        dist = GaussianPredictive(np.asarray(mean, float), np.asarray(std, float))
     rows = []
     for vehicle, sel in _vehicle_slices(vehicles):
-        for wheel, cols in [(ALL, slice(None))] + [(w, i) for i, w in enumerate(CORNERS)]:
+        for wheel, cols in [(ALL, slice(None))] + [(w, [i]) for i, w in enumerate(CORNERS)]:
             t, m = truth[sel][:, cols], mean[sel][:, cols]
-            s = None if std is None else std[sel][:, cols]
-            for metric, value in evaluate(t, m, s, names).items():
+            d = None if dist is None else dist.select(sel, cols)
+            for metric, value in evaluate(t, m, None if d is None else d.std, names, d).items():
                 rows.append({**keys, "vehicle": vehicle, "wheel": wheel, "metric": metric, "value": value})
     return rows
 

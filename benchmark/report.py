@@ -75,13 +75,15 @@ def format_value(mean: float, std: float, n: int) -> str:
     return f"{mean:.3f}" if n <= DDOF or not np.isfinite(std) else f"{mean:.3f} ± {std:.3f}"
 
 
-_NOMINAL = {"coverage_90": 0.90, "coverage_95": 0.95}
-_MARKED = {"rmse", "max_error", "nll", "crps", "coverage_90", "coverage_95"}
-_HEADERS = {"rmse": "RMSE (N)", "max_error": "MaxError (N)", "nll": "NLL", "crps": "CRPS (N)",
-            "coverage_90": "Cov 90 %", "width_90": "Width 90 % (N)", "coverage_95": "Cov 95 %",
-            "width_95": "Width 95 % (N)", "nees": "NEES"}
+_NOMINAL = {"coverage_50": 0.50, "coverage_80": 0.80, "coverage_90": 0.90, "coverage_95": 0.95}
+_MARKED = {"rmse", "max_error", "nll", "crps", "ece", *_NOMINAL}
+_HEADERS = {"rmse": "RMSE (N)", "max_error": "MaxError (N)", "nll": "NLL", "crps": "CRPS (N)", "ece": "ECE",
+            **{f"coverage_{p}": f"Cov {p} %" for p in (50, 80, 90, 95)}, **{f"width_{p}": f"Width {p} % (N)" for p in (50, 80, 90, 95)},
+            "nees": "NEES"}
 ERROR_METRICS = ("rmse", "max_error")
-UNCERTAINTY_METRICS = ("nll", "crps", "coverage_90", "width_90", "coverage_95", "width_95", "nees")
+# width beside coverage at every level, so a method cannot win by being vague
+UNCERTAINTY_METRICS = ("nll", "crps", "ece", "coverage_50", "width_50", "coverage_80", "width_80", "coverage_90", "width_90",
+                       "coverage_95", "width_95", "nees")
 
 
 def _column(agg: pd.DataFrame, labels: Sequence[str], scenario: str, metric: str, vehicle: str, wheel: str) -> list[Cell]:
