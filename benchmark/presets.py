@@ -103,7 +103,7 @@ PRESETS: dict[str, Preset] = {p.name: p for p in (
 )}
 
 TITLES = {"static": "Static load", "sllm": "SLLM", "ekf": "EKF", "lstm": "LSTM", "bpinn": "B-PINN",
-          "apinn": "A-PINN", "pinn": "PINN", "dbpnet": "DBPnet"}
+          "apinn": "A-PINN", "pinn": "PINN", "dbpnet": "DBPnet", "dbpnet-cal": "DBPnet-Cal"}
 
 ABLATION = (
     Candidate("dbpnet-no-physics-loss", "dbpnet", "w/o Physics Loss", (("physics_loss", False),)),

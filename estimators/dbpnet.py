@@ -114,15 +114,15 @@ class DPC(nn.Module):
 class DBPnetNetwork(nn.Module):
     """The DPC encoder (or None) and the conditioned Bayesian MLP."""
 
-    def __init__(self, n_in: int, c: DBPnetConfig) -> None:
+    def __init__(self, n_in: int, c: DBPnetConfig, n_out: int = 4) -> None:
         super().__init__()
-        self.mlp = BayesMLP(n_in, c.hidden, 4, bayesian=c.bayesian, activation=c.activation, prior_std=c.prior_std,
+        self.mlp = BayesMLP(n_in, c.hidden, n_out, bayesian=c.bayesian, activation=c.activation, prior_std=c.prior_std,
                             rho0=c.rho0, ns_sigma=c.ns_sigma if c.bayesian else None)
         self.dpc = DPC(n_in, c.hidden, c.dpc_hidden, c.dpc_dim, c.activation) if c.dpc else None
 
     def forward(self, x: torch.Tensor, x_prev: torch.Tensor, n_samples: int, generator: torch.Generator | None,
                 mode: str = "train") -> torch.Tensor:
-        """(S, B, 4) standardised loads; ``mode`` as in :meth:`BayesMLP.forward`."""
+        """(S, B, n_out) outputs (standardised loads); ``mode`` as in :meth:`BayesMLP.forward`."""
         film = self.dpc(x, x_prev) if self.dpc is not None else None
         return self.mlp(x, n_samples, generator, film, mode)
 
@@ -145,7 +145,13 @@ class DBPnet(VariationalEstimator):
 
     def _forward(self, x: torch.Tensor, x_prev: torch.Tensor, n_samples: int, generator: torch.Generator | None,
                  training: bool) -> torch.Tensor:
-        return self.net_(x, x_prev, n_samples, generator, "train" if training else "batch")
+        return self._draws(x, x_prev, n_samples, generator, "train" if training else "batch")
+
+    def _draws(self, x: torch.Tensor, x_prev: torch.Tensor, n_samples: int, generator: torch.Generator | None,
+               mode: str) -> torch.Tensor:
+        """The network's S draws in ``mode`` (:meth:`BayesMLP.forward`): what the loss ("train") and the predictive
+        mean and std (``_std``; "batch", "local") are computed from, batch and online alike."""
+        return self.net_(x, x_prev, n_samples, generator, mode)
 
     def _sample_loss(self, out: torch.Tensor, batch: Batch) -> torch.Tensor:
         return pinn_loss(out, batch, self.config.w_d, self.config.w_p)
@@ -204,7 +210,7 @@ class OnlineDBPnet:
         self._prev[run] = x
         est = self._est
         with torch.inference_mode():
-            out = est.net_(x, x_prev, self._samples, self._gen, "local")
+            out = est._draws(x, x_prev, self._samples, self._gen, "local")
             mean = out.mean(dim=0)[0].double().cpu().numpy() * self._y_scale + self._y_mean
             std = est._std(out)
         return mean, None if std is None else std[0].double().cpu().numpy() * self._y_scale

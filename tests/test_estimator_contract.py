@@ -38,7 +38,7 @@ FAST: dict[str, Any] = {
 }
 # The online check on a deterministic variant where the estimator's own online server draws other samples
 # than predict (DBPnet's local reparameterisation: the same predictive distribution, see test_dbpnet).
-ONLINE_EXACT: dict[str, dict[str, Any]] = {"dbpnet": {"bayesian": False}}
+ONLINE_EXACT: dict[str, dict[str, Any]] = {"dbpnet": {"bayesian": False}, "dbpnet-cal": {"bayesian": False}}
 NAN_COLUMN = {"static": VEHICLE_KEY}  # the static floor reads no sensor, only the vehicle
 DEFAULT_NAN_COLUMN = "fl_strut_force_N"  # read by every estimator that reads the sensors
 
