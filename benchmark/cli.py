@@ -239,6 +239,8 @@ def run(
     ray_address: str | None = typer.Option(None, "--ray-address", help="Ray cluster address (default: start a local Ray)."),
     workers: int | None = typer.Option(None, "--workers", help="Generation runs and (estimator, seed) trainings at a time "
                                        "(default: the preset's generation, trainings one at a time)."),
+    ensemble: bool = typer.Option(False, "--ensemble", help="Also score each estimator's training seeds as one ensemble "
+                                  "(rows <estimator>-ensemble, raw and calibrated on validation)."),
 ) -> None:
     """Train every chosen estimator once per seed, score it on the test split, print and write the tables."""
     from benchmark.data import runs_of
@@ -278,7 +280,7 @@ def run(
             preset = _with_vehicles(preset, vehicles, chosen)
     config = RunConfig("run", chosen, preset, presets.candidates(names), _seeds(seeds, preset), split,
                        out or default_out, data_dir, force, record, data=data, executor=executor, workers=workers,
-                       ray_address=ray_address)
+                       ray_address=ray_address, ensemble=ensemble)
     _execute(config, as_json)
 
 

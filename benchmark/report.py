@@ -8,6 +8,7 @@ prediction error (N)".
 
 from __future__ import annotations
 
+import dataclasses
 import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -20,6 +21,7 @@ from matplotlib.figure import Figure
 from rich.table import Table as RichTable
 
 from benchmark.results import ALL, Layout
+from benchmark.uncertainty import ENSEMBLE, variant_labels, variant_title
 from datagen.schema import RUN_KEY, TIME_KEY
 from suspension_sim.fileio import atomic_write
 from suspension_sim.mjcf import CORNERS
@@ -36,8 +38,15 @@ DEFINITIONS = f"""\
 - **CRPS** (N): mean continuous ranked probability score of that Gaussian (closed form).
 - **Cov p %**: fraction of truths inside the central p % interval mean ± z·std; **Width p %** (N): its mean width.
 - **NEES**: mean over samples of eᵀP⁻¹e with P = diag(std²) over the four wheels (EKF only); 4 when consistent.
-- Deterministic estimators have no uncertainty metrics: n/a.
-- Bold: best; underlined: second best (RMSE, MaxError, NLL, CRPS: lowest; coverage: closest to nominal)."""
+- **ECE**: mean over the nominal levels 5, 10, …, 95 % of |observed − nominal coverage| of the central intervals.
+- **+ conformal**: split-conformal intervals fitted on the validation runs only (scores |y − mean| / std, std = 1 for a
+  point estimator; per wheel; every validation run weighted equally; finite-sample correction), a non-Gaussian predictive
+  distribution: its coverage and width from its own intervals, CRPS by the quantile score, NLL of its Gaussian-equivalent
+  std (the NLL-optimal scaling on validation). **+ var. scaling**: N(mean, (s·std)²), one factor s per wheel fitted by NLL
+  on the validation runs. **ensemble**: the training seeds as one mixture (mean of means; variance = mean of variances +
+  variance of means), seed −1 in the results table. A calibrated row shares its raw row's mean, so its RMSE is the raw one.
+- Deterministic estimators have no uncertainty metrics of their own: n/a (their calibrated rows have intervals).
+- Bold: best; underlined: second best (RMSE, MaxError, NLL, CRPS, ECE: lowest; coverage: closest to nominal)."""
 
 
 @dataclass(frozen=True)
@@ -114,19 +123,35 @@ def tables(results: pd.DataFrame, ctx: Context) -> list[Table]:
     """The main table, then per wheel, per test vehicle and uncertainty tables of every scenario."""
     agg = aggregate(results)
     multi = len(ctx.scenarios) > 1
+    present = set(agg.estimator)
+    variants = variant_titles(ctx.titles, present)
+    ensembles = {k: t for k, t in variants.items() if k in ctx.titles or (k.endswith(ENSEMBLE) and k in present)}
+    err_ctx, unc_ctx = dataclasses.replace(ctx, titles=ensembles), dataclasses.replace(ctx, titles=variants)
     main = [(f"{t} {_HEADERS[m]}" if multi else _HEADERS[m], s, m, ALL, ALL)
             for s, t in ctx.scenarios.items() for m in ERROR_METRICS]
-    out = [_table(agg, ctx, ctx.heading, main)]
+    out = [_table(agg, err_ctx, ctx.heading, main)]
     for s, t in ctx.scenarios.items():
         suffix = f": {t}" if multi else ""
         for m in ERROR_METRICS:
-            out.append(_table(agg, ctx, f"{_HEADERS[m]} per wheel{suffix}", [(w, s, m, ALL, w) for w in CORNERS]))
+            out.append(_table(agg, err_ctx, f"{_HEADERS[m]} per wheel{suffix}", [(w, s, m, ALL, w) for w in CORNERS]))
         vehicles = sorted(set(agg[(agg.scenario == s)].vehicle) - {ALL})
         if vehicles:
-            out.append(_table(agg, ctx, f"RMSE per test vehicle (N){suffix}", [(v, s, "rmse", v, ALL) for v in vehicles]))
+            out.append(_table(agg, err_ctx, f"RMSE per test vehicle (N){suffix}", [(v, s, "rmse", v, ALL) for v in vehicles]))
         unc = [(_HEADERS[m], s, m, ALL, ALL) for m in UNCERTAINTY_METRICS]
-        out.append(_table(agg, ctx, f"Uncertainty (probabilistic estimators){suffix}", unc))
+        out.append(_table(agg, unc_ctx, f"Uncertainty, raw and calibrated (width beside coverage){suffix}", unc))
     return out
+
+
+def variant_titles(titles: Mapping[str, str], present: Sequence[str] | set[str]) -> dict[str, str]:
+    """Row label -> title of every candidate and those of its calibrated and ensemble variants found in ``present``,
+    each candidate's variants right after it (raw and calibrated side by side)."""
+    present = set(present)
+    out: dict[str, str] = {}
+    for label, title in titles.items():
+        for v in variant_labels(label):
+            if v == label or v in present:
+                out[v] = variant_title(v, label, title)
+    return {k: t for k, t in out.items() if k in present or k in titles}
 
 
 def to_markdown(table: Table) -> str:
@@ -328,6 +353,49 @@ def plot_error_vs_ay(path: Path, title: str, edges: np.ndarray, rmse: Mapping[st
                         f"{edges[1] - edges[0]:g} m/s²")
     count_ax.set_xticks(edges)
     count_ax.grid(alpha=0.3)
+    return _save(fig, path, 100)
+
+
+def plot_reliability(path: Path, title: str, levels: Sequence[float], observed: Mapping[str, np.ndarray]) -> Path:
+    """Reliability diagram: observed against nominal coverage of the central intervals, one line per estimator."""
+    fig = Figure(figsize=(7.5, 7.0), layout="constrained")
+    ax = fig.subplots()
+    ax.plot([0, 1], [0, 1], color="black", lw=1.0, ls="--", label="calibrated")
+    for j, (name, cov) in enumerate(observed.items()):
+        ax.plot(levels, cov, color=_color(j), marker="o", ms=3, lw=1.2, ls="-" if " + " in name else ":",
+                label=name)
+    ax.set_xlim(0, 1)
+    ax.set_ylim(0, 1)
+    ax.set_aspect("equal")
+    ax.set_xlabel("nominal coverage of the central interval")
+    ax.set_ylabel("observed coverage (test)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, ncol=2, loc="upper left")
+    ax.set_title(title, fontsize=9)
+    return _save(fig, path, 100)
+
+
+def plot_pit(path: Path, title: str, counts: Mapping[str, np.ndarray]) -> Path:
+    """PIT histograms (density over [0, 1]; flat at 1 when calibrated), one panel per estimator."""
+    n = max(1, len(counts))
+    cols = min(4, n)
+    rows = -(-n // cols)
+    fig = Figure(figsize=(3.2 * cols, 2.4 * rows + 0.6), layout="constrained")
+    axes = fig.subplots(rows, cols, squeeze=False, sharex=True)
+    for ax in axes.flat[n:]:
+        ax.set_visible(False)
+    for j, (ax, (name, c)) in enumerate(zip(axes.flat, counts.items())):
+        c = np.asarray(c, float)
+        edges = np.linspace(0.0, 1.0, len(c) + 1)
+        density = c / max(c.sum(), 1.0) * len(c)
+        ax.bar(edges[:-1], density, width=np.diff(edges), align="edge", color=_color(j), alpha=0.8)
+        ax.axhline(1.0, color="black", lw=0.8, ls="--")
+        ax.set_title(name, fontsize=8)
+        ax.set_xlim(0, 1)
+        ax.grid(alpha=0.3)
+    for ax in axes[-1]:
+        ax.set_xlabel("PIT")
+    fig.suptitle(title, fontsize=9)
     return _save(fig, path, 100)
 
 

@@ -52,7 +52,7 @@ import pandas as pd
 import pyarrow as pa
 
 import estimators
-from benchmark import metrics, report
+from benchmark import metrics, report, uncertainty
 from benchmark import results as res
 from benchmark.data import DEFAULT_CACHE, Dataset, ensure_dataset, register_vehicles, user_dataset
 from benchmark.presets import BenchScenario, Candidate, Preset
@@ -65,7 +65,7 @@ from suspension_sim import fileio
 from suspension_sim.provenance import versions
 
 MAX_STORED_ERRORS = 200_000  # rows of errors kept per pair for the histograms
-PAIR_FORMAT = 2  # what a pair's .npz holds (2: the per-manoeuvre and per-|a_y| errors); in the fingerprint
+PAIR_FORMAT = 3  # what a pair's files hold (2: the per-manoeuvre and per-|a_y| errors; 3: calibrated variants); in the fingerprint
 VERSIONED = ("wheel-load-lab", "numpy", "scipy", "pandas", "pyarrow", "torch", "mujoco", "numba", "rerun-sdk")
 
 
@@ -93,6 +93,7 @@ class RunConfig:
     executor: str = "process"  # process or ray (EXECUTORS)
     workers: int | None = None  # parallel generation runs and training pairs; None: the preset's generation, pairs one at a time here
     ray_address: str | None = None  # join this Ray cluster (executor ray); None: a local Ray
+    ensemble: bool = False  # also score each candidate's training seeds as one ensemble (rows <label>-ensemble)
 
 
 @dataclass(frozen=True)
@@ -233,11 +234,13 @@ def run_scenario(config: RunConfig, scenario: BenchScenario, layout: res.Layout,
         done[task.cand.label, task.seed] = outcome
     frames = [done[c.label, seed][0] for c in config.candidates for seed in config.seeds]  # the serial order, whoever trained
     pairs = [done[c.label, seed][1] for c in config.candidates for seed in config.seeds]
-    table = res.concat(frames)
+    ensembles, ensemble_diag = _ensembles(config, scenario, layout, val, test)
+    table = res.concat([*frames, ensembles])
     res.write(table, layout.root)
     parts = report.breakdown(layout, context(config), config.seeds)
     plots = [(caption, path.relative_to(layout.root))
-             for caption, path in report.scenario_plots(layout, context(config), scenario.title, min(config.seeds), parts)]
+             for caption, path in [*report.scenario_plots(layout, context(config), scenario.title, min(config.seeds), parts),
+                                   *_uncertainty_plots(config, layout, scenario, ensemble_diag)]]
     summary = {**_header(config), "scenario": dataclasses.asdict(scenario),
                "dataset": {"config_hash": dataset.config_hash, "content_hash": dataset.content_hash, "root": str(dataset.root),
                            "spec": dataclasses.asdict(dataset.spec), "runs": len(dataset.runs),
@@ -307,7 +310,8 @@ def _pair_task(cand: Candidate, seed: int, config: RunConfig, scenario: BenchSce
 def _pair_files(task: PairTask) -> dict[str, Path]:
     layout = res.Layout(task.root)
     return {"record": layout.pair(task.cand.label, task.seed, ".json"), "rows": layout.pair(task.cand.label, task.seed, ".parquet"),
-            "model": layout.model(task.cand.label, task.seed), "arrays": layout.pair(task.cand.label, task.seed, ".npz")}
+            "model": layout.model(task.cand.label, task.seed), "arrays": layout.pair(task.cand.label, task.seed, ".npz"),
+            "uncertainty": layout.pair(task.cand.label, task.seed, uncertainty.SUFFIX)}
 
 
 def _reuse_pair(task: PairTask, layout: res.Layout, display: Display) -> tuple[pd.DataFrame, Pair] | None:
@@ -354,8 +358,9 @@ def run_pair(task: PairTask, data: tuple[pd.DataFrame, pd.DataFrame | None, pd.D
     pred = est.predict(test)
     predict_s = time.perf_counter() - t0
     names = metrics.metric_names(task.cand.estimator, pred.std is not None)
-    table = res.frame(metrics.score(truth, pred.mean, pred.std, test[VEHICLE_KEY].to_numpy(), names, estimator=task.cand.label,
-                                    scenario=task.scenario.name, split=task.config.split, seed=task.seed))
+    keys = {"estimator": task.cand.label, "scenario": task.scenario.name, "split": task.config.split, "seed": task.seed}
+    table = res.frame(metrics.score(truth, pred.mean, pred.std, test[VEHICLE_KEY].to_numpy(), names, **keys)
+                      + _calibrated_rows(est, val, test, pred, files["uncertainty"], keys))
     est.save(files["model"])
     res.write_parquet(table, files["rows"])
     arrays = {"window_mean": pred.mean[window], "errors": (pred.mean - truth)[:: max(1, -(-len(truth) // MAX_STORED_ERRORS))].astype(np.float32)}
@@ -367,7 +372,7 @@ def run_pair(task: PairTask, data: tuple[pd.DataFrame, pd.DataFrame | None, pd.D
         arrays["window_std"] = pred.std[window]
     fileio.atomic_write(files["arrays"], lambda tmp: np.savez(tmp, **arrays))
     rmse = float(table[(table.metric == "rmse") & (table.vehicle == res.ALL) & (table.wheel == res.ALL)].value.iloc[0])
-    sha = {name: sha256_file(files[name]) for name in ("rows", "model", "arrays")}
+    sha = {name: sha256_file(files[name]) for name in ("rows", "model", "arrays", "uncertainty")}
     res.write_json({"label": task.cand.label, "estimator": task.cand.estimator, "seed": task.seed, "fingerprint": task.fingerprint,
                     "config": task.est_config, "fit_s": fit_s, "predict_s": predict_s, "test_samples": len(test), "rmse_N": rmse,
                     "files_sha256": sha}, files["record"])  # last: the pair counts as finished once its record is there
@@ -376,6 +381,69 @@ def run_pair(task: PairTask, data: tuple[pd.DataFrame, pd.DataFrame | None, pd.D
         for line in lines:
             display.log(line)
     return table, Pair(task.cand.label, task.seed, False, fit_s, predict_s, len(test)), lines
+
+
+# ---------------------------------------------------------------------------------------------
+# Calibrated uncertainty (benchmark.uncertainty): validation first, the test split after
+# ---------------------------------------------------------------------------------------------
+
+def _calibrated_rows(est: estimators.Estimator, val: pd.DataFrame | None, test: pd.DataFrame, pred: estimators.Prediction,
+                     path: Path, keys: dict[str, Any]) -> list[dict[str, Any]]:
+    """The calibration step of one pair: calibrators fitted on the validation runs' predictions alone, then applied to
+    the test prediction ``pred``; writes the pair's uncertainty file and returns the calibrated variants' rows."""
+    truth = test[list(TARGETS)].to_numpy(float)
+    val_pred, calibrators = None, {}
+    if val is not None and len(val):
+        val_pred = est.predict(val)
+        calibrators = uncertainty.fit_calibrators(val[list(TARGETS)].to_numpy(float), val_pred, val[RUN_KEY].to_numpy())
+    dists = uncertainty.variants(keys["estimator"], pred, calibrators)
+    uncertainty.save_pair(path, calibrators, val_pred, pred, uncertainty.diagnostics(truth, dists))
+    return uncertainty.score_variants(truth, test[VEHICLE_KEY].to_numpy(), dists, skip=(keys["estimator"],), **keys)
+
+
+ENSEMBLE_SEED = -1  # the seed column of an ensemble's rows: every training seed combined
+
+
+def _ensembles(config: RunConfig, scenario: BenchScenario, layout: res.Layout, val: pd.DataFrame | None,
+               test: pd.DataFrame) -> tuple[pd.DataFrame, dict[str, np.ndarray]]:
+    """With ``config.ensemble`` and several seeds: every candidate's seeds as one ensemble, calibrated on validation
+    (:func:`benchmark.uncertainty.ensemble_variants`); its results rows and reliability / PIT diagnostics."""
+    if not config.ensemble or len(config.seeds) < 2 or val is None or not len(val):
+        return res.frame([]), {}
+    truth = test[list(TARGETS)].to_numpy(float)
+    val_truth, val_runs = val[list(TARGETS)].to_numpy(float), val[RUN_KEY].to_numpy()
+    rows: list[dict[str, Any]] = []
+    diag: dict[str, np.ndarray] = {}
+    for cand in config.candidates:
+        paths = [layout.pair(cand.label, seed, uncertainty.SUFFIX) for seed in config.seeds]
+        dists = uncertainty.ensemble_variants(cand.label, paths, val_truth, val_runs)
+        rows += uncertainty.score_variants(truth, test[VEHICLE_KEY].to_numpy(), dists, errors=(cand.label + uncertainty.ENSEMBLE,),
+                                           estimator=cand.label, scenario=scenario.name, split=config.split, seed=ENSEMBLE_SEED)
+        diag.update(uncertainty.diagnostics(truth, dists))
+    return res.frame(rows), diag
+
+
+def _uncertainty_plots(config: RunConfig, layout: res.Layout, scenario: BenchScenario,
+                       ensemble_diag: dict[str, np.ndarray]) -> list[tuple[str, Path]]:
+    """Reliability diagram and PIT histograms of every variant (first training seed, and the ensembles)."""
+    seed = min(config.seeds)
+    diag: dict[str, np.ndarray] = {}
+    for cand in config.candidates:
+        path = layout.pair(cand.label, seed, uncertainty.SUFFIX)
+        if path.is_file():
+            with np.load(path) as f:
+                diag.update({k: f[k] for k in f.files if k.startswith(("reliability/", "pit/"))})
+    diag.update(ensemble_diag)
+    titles = {k: t for k, t in report.variant_titles(context(config).titles, [k.split("/", 1)[1] for k in diag if k.startswith("pit/")]).items()
+              if f"pit/{k}" in diag}
+    if not titles:
+        return []
+    where = f"{scenario.title}, split '{config.split}' (test; seed {seed}, ensembles over every seed)"
+    return [("Reliability diagram: nominal against observed coverage of the central intervals",
+             report.plot_reliability(layout.plots / "reliability.png", f"Reliability, {where}", metrics.ECE_LEVELS,
+                                     {t: diag[f"reliability/{k}"] for k, t in titles.items()})),
+            ("PIT histograms (flat when calibrated)",
+             report.plot_pit(layout.plots / "pit.png", f"PIT, {where}", {t: diag[f"pit/{k}"] for k, t in titles.items()}))]
 
 
 # ---------------------------------------------------------------------------------------------

@@ -1,0 +1,132 @@
+"""The benchmark's calibration step and seed ensembles: calibrated variants of every estimator, their rows and diagnostics.
+
+For every trained (estimator, seed) pair, :func:`fit_calibrators` fits one
+:class:`estimators.calibration.Calibrator` per method of :data:`CALIBRATIONS` on the *validation*
+runs alone (it receives the validation truths, predictions and run ids, nothing of the test split);
+the test predictions are read only afterwards, by :func:`variants`, which gives the raw predictive
+distribution (probabilistic estimators only) and the calibrated ones under the labels
+``<label>+conformal`` and ``<label>+scaled``. Point estimators get intervals this way.
+
+With ``ensemble`` (``bench run --ensemble``), the training seeds of one candidate become one
+predictive distribution (:func:`estimators.calibration.ensemble`), scored as ``<label>-ensemble``
+and calibrated on the ensemble's validation predictions like a single model.
+
+Per pair, :func:`save_pair` writes ``pairs/<label>-seed<k>.uncertainty.npz``: the calibrators
+(``calibrator/<method>/<field>``, read back by :func:`load_calibrators`, so
+``calibrated_online(Estimator.load(model), calibrators[method])`` serves the calibrated std), the
+validation and test predictions (float32; for the ensembles) and per variant the reliability curve
+(observed coverage at :data:`benchmark.metrics.ECE_LEVELS`) and the PIT histogram of the test split.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from benchmark import metrics
+from estimators.base import Prediction
+from estimators.calibration import Calibrator, Predictive, ensemble, gaussian
+from suspension_sim import fileio
+
+CALIBRATIONS = {"conformal": "+conformal", "variance-scaling": "+scaled"}  # method -> label suffix
+TITLE_SUFFIXES = {"+conformal": " + conformal", "+scaled": " + var. scaling", "-ensemble": " ensemble"}
+ENSEMBLE = "-ensemble"
+SUFFIX = ".uncertainty.npz"
+
+
+def fit_calibrators(val_truth: np.ndarray, val_pred: Prediction, val_runs: np.ndarray) -> dict[str, Calibrator]:
+    """One calibrator per method, from the validation split alone."""
+    return {method: Calibrator.fit(val_truth, val_pred, val_runs, method) for method in CALIBRATIONS}
+
+
+def variants(label: str, pred: Prediction, calibrators: Mapping[str, Calibrator]) -> dict[str, Predictive]:
+    """Variant label -> predictive distribution of ``pred``: the raw one (if it has a std), then each calibrated one."""
+    out: dict[str, Predictive] = {} if pred.std is None else {label: gaussian(pred)}
+    for method, cal in calibrators.items():
+        out[label + CALIBRATIONS[method]] = cal.apply(pred)
+    return out
+
+
+def variant_labels(label: str, ensemble_too: bool = True) -> list[str]:
+    """Every label a candidate's rows may have, in the report's order: raw, calibrated, ensemble, calibrated ensemble."""
+    bases = [label, label + ENSEMBLE] if ensemble_too else [label]
+    return [b + s for b in bases for s in ("", *CALIBRATIONS.values())]
+
+
+def variant_title(label: str, base_label: str, base_title: str) -> str:
+    """The row title of a variant label of the candidate ``base_label`` (titled ``base_title``)."""
+    rest, title = label[len(base_label):], base_title
+    for suffix in (ENSEMBLE, *CALIBRATIONS.values()):
+        if rest.startswith(suffix):
+            title += TITLE_SUFFIXES[suffix]
+            rest = rest[len(suffix):]
+    return title
+
+
+def score_variants(truth: np.ndarray, vehicles: np.ndarray, dists: Mapping[str, Predictive], skip: Sequence[str] = (),
+                   errors: Sequence[str] = (), **keys: Any) -> list[dict[str, Any]]:
+    """Results rows of the uncertainty metrics of every variant but ``skip`` (the raw rows the pair already has);
+    the variants in ``errors`` (an ensemble's own mean) get RMSE and MaxError too."""
+    rows: list[dict[str, Any]] = []
+    for label, dist in dists.items():
+        if label not in skip:
+            names = (metrics.POINT_METRICS if label in errors else ()) + metrics.PROBABILISTIC_METRICS
+            rows += metrics.score(truth, dist.mean, dist.std, vehicles, names, dist, **{**keys, "estimator": label})
+    return rows
+
+
+def diagnostics(truth: np.ndarray, dists: Mapping[str, Predictive]) -> dict[str, np.ndarray]:
+    """Per variant: the reliability curve and the PIT histogram of the truths (all wheels pooled)."""
+    out: dict[str, np.ndarray] = {}
+    for label, dist in dists.items():
+        out[f"reliability/{label}"] = metrics.reliability(truth, dist)
+        out[f"pit/{label}"] = metrics.pit_histogram(truth, dist)
+    return out
+
+
+def save_pair(path: Path, calibrators: Mapping[str, Calibrator], val_pred: Prediction | None, test_pred: Prediction,
+              diag: Mapping[str, np.ndarray]) -> Path:
+    """The pair's uncertainty file (module docstring), written atomically; without validation: no calibrators."""
+    arrays: dict[str, np.ndarray] = dict(diag)
+    for part, pred in (("val", val_pred), ("test", test_pred)):
+        if pred is not None:
+            arrays[f"{part}_mean"] = pred.mean.astype(np.float32)
+            if pred.std is not None:
+                arrays[f"{part}_std"] = pred.std.astype(np.float32)
+    for method, cal in calibrators.items():
+        for field, value in cal.state().items():
+            arrays[f"calibrator/{method}/{field}"] = np.asarray(value)
+    return fileio.atomic_write(path, lambda tmp: np.savez(tmp, **arrays))
+
+
+def load_calibrators(path: Path) -> dict[str, Calibrator]:
+    """The calibrators of a pair's uncertainty file, by method."""
+    with np.load(path) as f:
+        states: dict[str, dict[str, Any]] = {}
+        for key in f.files:
+            if key.startswith("calibrator/"):
+                _, method, field = key.split("/")
+                states.setdefault(method, {})[field] = f[key][()] if f[key].ndim == 0 else f[key]
+    return {method: Calibrator.from_state(state) for method, state in states.items()}
+
+
+def load_predictions(path: Path, part: str) -> Prediction:
+    """The stored ``val`` or ``test`` prediction of a pair (float64 again)."""
+    with np.load(path) as f:
+        std = f[f"{part}_std"].astype(float) if f"{part}_std" in f.files else None
+        return Prediction(f[f"{part}_mean"].astype(float), std)
+
+
+def ensemble_variants(label: str, paths: Sequence[Path], val_truth: np.ndarray, val_runs: np.ndarray) -> dict[str, Predictive]:
+    """The seed ensemble of one candidate (one stored pair per seed) and its calibrations on the validation runs;
+    empty where the seeds do not differ (static, SLLM, EKF: the seed changes nothing) or a point ensemble has no spread."""
+    vals, tests = [load_predictions(p, "val") for p in paths], [load_predictions(p, "test") for p in paths]
+    if all(np.array_equal(p.mean, tests[0].mean) for p in tests[1:]):
+        return {}
+    val, test = ensemble(vals), ensemble(tests)
+    if not (np.all(val.std > 0.0) and np.all(test.std > 0.0)):
+        return {}
+    return variants(label + ENSEMBLE, test, fit_calibrators(val_truth, val, val_runs))
