@@ -6,12 +6,13 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pandas as pd
 import pytest
 from scipy import integrate, stats
 
 import estimators
 from benchmark import metrics
-from datagen.schema import RUN_KEY, TARGETS
+from datagen.schema import RUN_KEY, TARGETS, VEHICLE_KEY
 from estimators.base import Prediction
 from estimators.calibration import (
     GRID,
@@ -176,3 +177,48 @@ def test_online_returns_the_calibrated_std_of_the_batch(small_frames) -> None:
     rows = [server.update(r) for r in frames.to_dict("records")]
     np.testing.assert_allclose(np.stack([s for _, s in rows]), batch.std, rtol=1e-12)
     np.testing.assert_allclose(np.stack([m for m, _ in rows]), batch.mean, rtol=1e-12)
+
+
+class _Spy:
+    """A stand-in estimator: mean 0, std 1 per wheel; records the runs of every frame it is asked to predict."""
+
+    def __init__(self) -> None:
+        self.seen: list[set[str]] = []
+
+    def predict(self, frames: pd.DataFrame) -> Prediction:
+        self.seen.append(set(frames[RUN_KEY]))
+        return Prediction(np.zeros((len(frames), 4)), np.ones((len(frames), 4)))
+
+
+def _frames(rng: np.random.Generator, prefix: str, runs: int, per_run: int, scale: float) -> pd.DataFrame:
+    df = pd.DataFrame(rng.normal(0.0, scale, size=(runs * per_run, 4)), columns=list(TARGETS))
+    df[RUN_KEY] = np.repeat([f"{prefix}{i}" for i in range(runs)], per_run)
+    df[VEHICLE_KEY] = "compact"
+    return df
+
+
+def test_the_benchmark_calibration_step_reads_validation_only(tmp_path) -> None:
+    from benchmark import run, uncertainty
+
+    rng = np.random.default_rng(5)
+    val, test = _frames(rng, "val", 20, 50, 2.0), _frames(rng, "test", 20, 50, 2.0)
+    spy = _Spy()
+    keys = {"estimator": "spy", "scenario": "normal", "split": "runs", "seed": 0}
+    pred = Prediction(np.zeros((len(test), 4)), np.ones((len(test), 4)))
+    rows = run._calibrated_rows(spy, val, test, pred, tmp_path / "a.npz", keys)
+    assert spy.seen == [set(val[RUN_KEY])]  # the estimator predicted the validation runs only
+    cal = uncertainty.load_calibrators(tmp_path / "a.npz")
+    expected = Calibrator.fit(val[list(TARGETS)].to_numpy(), Prediction(np.zeros((len(val), 4)), np.ones((len(val), 4))),
+                              val[RUN_KEY].to_numpy())
+    np.testing.assert_array_equal(cal["conformal"].q, expected.q)
+    # other test truths: the same calibrators and interval widths, other coverage
+    wild = test.copy()
+    wild[list(TARGETS)] *= 10.0
+    rows_wild = run._calibrated_rows(_Spy(), val, wild, pred, tmp_path / "b.npz", keys)
+    np.testing.assert_array_equal(uncertainty.load_calibrators(tmp_path / "b.npz")["conformal"].q, cal["conformal"].q)
+    value = {(r["estimator"], r["metric"]): r["value"] for r in rows if r["vehicle"] == "all" and r["wheel"] == "all"}
+    wild_value = {(r["estimator"], r["metric"]): r["value"] for r in rows_wild if r["vehicle"] == "all" and r["wheel"] == "all"}
+    assert value["spy+conformal", "width_95"] == wild_value["spy+conformal", "width_95"]
+    assert value["spy+conformal", "coverage_95"] == pytest.approx(0.95, abs=0.03)
+    assert wild_value["spy+conformal", "coverage_95"] < 0.5
+    assert ("spy", "coverage_95") not in value  # the raw rows are the pair's own, not repeated here
