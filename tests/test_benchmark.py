@@ -15,10 +15,11 @@ import pytest
 from typer.testing import CliRunner
 
 import estimators
-from benchmark import report
+from benchmark import report, uncertainty
 from benchmark import results as res
 from benchmark.cli import app
 from benchmark.presets import PRESETS, TITLES, Budget
+from benchmark.run import ENSEMBLE_SEED
 
 runner = CliRunner()
 
@@ -27,7 +28,8 @@ runner = CliRunner()
 def smoke(tmp_path_factory: pytest.TempPathFactory) -> tuple[list[str], Path, str]:
     root = tmp_path_factory.mktemp("bench")
     out = root / "out"
-    args = ["run", "--scenario", "emergency", "--preset", "smoke", "--out", str(out), "--data-dir", str(root / "data"), "--json"]
+    args = ["run", "--scenario", "emergency", "--preset", "smoke", "--out", str(out), "--data-dir", str(root / "data"), "--json",
+            "--ensemble"]
     result = runner.invoke(app, args)
     assert result.exit_code == 0, f"{result.output}\n{result.exception!r}"
     assert json.loads(result.stdout) == json.loads((out / "summary.json").read_text())  # --json: stdout is the summary alone
@@ -62,14 +64,19 @@ def test_outputs(smoke: tuple[list[str], Path, str]) -> None:
     table = res.read(out / res.PARQUET_NAME)
     pd.testing.assert_frame_equal(table, res.read(out / res.CSV_NAME))
     assert list(table.columns) == list(res.COLUMNS)
-    assert sorted(table.estimator.unique()) == sorted(names)
-    assert set(table.seed) == set(range(preset.seeds)) and set(table.scenario) == {"emergency"}
+    trained = table[table.seed >= 0]
+    assert sorted(trained.estimator.unique()) == sorted({*names, *(n + s for n in names for s in uncertainty.CALIBRATIONS.values())})
+    assert set(table.seed) == set(range(preset.seeds)) | {ENSEMBLE_SEED} and set(table.scenario) == {"emergency"}
     assert set(table.metric) <= set(res.METRICS)
     for name in names:
         for seed in range(preset.seeds):
             assert (out / "models" / f"{name}-seed{seed}.pt").is_file()
         kinds = set(table[table.estimator == name].metric)
         assert ("crps" in kinds) == estimators.get(name).probabilistic
+        assert {"coverage_95", "width_95", "ece"} <= set(table[table.estimator == f"{name}+conformal"].metric)  # every estimator gets intervals
+    ensembles = set(table[table.seed == ENSEMBLE_SEED].estimator)
+    assert "dbpnet-ensemble" in ensembles and "dbpnet-ensemble+conformal" in ensembles
+    assert not ensembles & {"static-ensemble", "sllm-ensemble", "ekf-ensemble"}  # their seeds change nothing
     splits = json.loads((out / "splits.json").read_text())
     parts = [set(splits[p]) for p in ("train", "val", "test")]
     assert parts[0] and parts[2] and not (parts[0] & parts[1] or parts[0] & parts[2] or parts[1] & parts[2])
@@ -81,7 +88,7 @@ def test_outputs(smoke: tuple[list[str], Path, str]) -> None:
     for _, path in summary["plots"]:
         assert (out / path).is_file() and f"]({path})" in text
     assert {Path(p).name for _, p in summary["plots"]} == {"window.png", "errors.png", "rmse_by_manoeuvre.png",
-                                                           "rmse_by_lateral_acceleration.png"}
+                                                           "rmse_by_lateral_acceleration.png", "reliability.png", "pit.png"}
     assert "ddof = 1" in text
     rows = {(m["estimator"], m["vehicle"], m["wheel"], m["metric"]): m for m in summary["metrics"]}
     rmse = _expected_cells(table, "rmse")
@@ -100,17 +107,21 @@ def test_tables_match_the_tidy_file(smoke: tuple[list[str], Path, str]) -> None:
     text = (out / "report.md").read_text()
     md = _markdown_table(text, "Force prediction error (N)")
     rmse, max_err = _expected_cells(table, "rmse"), _expected_cells(table, "max_error")
-    for label in table.estimator.unique():
+    for label in table[table.seed >= 0].estimator.unique():
+        if "+" in label:  # calibrated variants: the raw row's mean, only in the uncertainty table
+            assert TITLES.get(label, label) not in md
+            continue
         row = md[TITLES.get(label, label)]
         assert [_plain(c) for c in row] == [rmse[label], max_err[label]]
         printed_row = next(line for line in printed.splitlines() if line.strip("│ ").startswith(TITLES.get(label, label) + " "))
         assert rmse[label] in printed_row and max_err[label] in printed_row
-    means = {TITLES.get(k, k): float(v.split(" ")[0]) for k, v in rmse.items()}
+    titles = report.variant_titles(TITLES, set(table.estimator))  # the candidates and their ensembles
+    means = {titles[k]: float(v.split(" ")[0]) for k, v in rmse.items() if "+" not in k}
     best = min(means.values())
     assert {name for name, cells in md.items() if cells[0].startswith("**")} == {n for n, m in means.items() if round(m, 3) == round(best, 3)}
     per_wheel = _markdown_table(text, "RMSE (N) per wheel")
     fl = _expected_cells(table, "rmse", wheel="fl")
-    assert all(_plain(per_wheel[TITLES.get(k, k)][0]) == v for k, v in fl.items())
+    assert all(_plain(per_wheel[titles[k]][0]) == v for k, v in fl.items() if "+" not in k)
 
 
 @pytest.mark.slow
@@ -257,4 +268,5 @@ def test_parallel_runs_match_the_serial_run(tmp_path: Path) -> None:
     if importlib.util.find_spec("ray") is not None:
         on_ray, lines = bench("ray", names[:3], executor="ray", workers=2)
         assert any("training 6 pairs on Ray (local, 2 at a time)" in line for line in lines)
-        pd.testing.assert_frame_equal(on_ray, serial[serial.estimator.isin(names[:3])].reset_index(drop=True))
+        base = serial.estimator.str.split("+").str[0]  # the candidates and their calibrated variants
+        pd.testing.assert_frame_equal(on_ray, serial[base.isin(names[:3])].reset_index(drop=True))
