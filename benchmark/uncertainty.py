@@ -35,6 +35,7 @@ CALIBRATIONS = {"conformal": "+conformal", "variance-scaling": "+scaled"}  # met
 TITLE_SUFFIXES = {"+conformal": " + conformal", "+scaled": " + var. scaling", "-ensemble": " ensemble"}
 ENSEMBLE = "-ensemble"
 SUFFIX = ".uncertainty.npz"
+MIN_POINT_SEEDS = 3  # seeds a point estimator's ensemble needs (its spread is the seeds' disagreement alone)
 
 
 def fit_calibrators(val_truth: np.ndarray, val_pred: Prediction, val_runs: np.ndarray) -> dict[str, Calibrator]:
@@ -122,9 +123,13 @@ def load_predictions(path: Path, part: str) -> Prediction:
 
 def ensemble_variants(label: str, paths: Sequence[Path], val_truth: np.ndarray, val_runs: np.ndarray) -> dict[str, Predictive]:
     """The seed ensemble of one candidate (one stored pair per seed) and its calibrations on the validation runs;
-    empty where the seeds do not differ (static, SLLM, EKF: the seed changes nothing) or a point ensemble has no spread."""
+    empty where the seeds do not differ (static, SLLM, EKF: the seed changes nothing), or for a point estimator with
+    fewer than :data:`MIN_POINT_SEEDS` seeds: its only spread is the seeds' disagreement, which two seeds estimate
+    as |m1 - m2| / 2, zero wherever they agree (a PINN pair on the reduced default gave 95 % intervals of 88 kN)."""
     vals, tests = [load_predictions(p, "val") for p in paths], [load_predictions(p, "test") for p in paths]
     if all(np.array_equal(p.mean, tests[0].mean) for p in tests[1:]):
+        return {}
+    if any(p.std is None for p in tests) and len(tests) < MIN_POINT_SEEDS:
         return {}
     val, test = ensemble(vals), ensemble(tests)
     if not (np.all(val.std > 0.0) and np.all(test.std > 0.0)):
