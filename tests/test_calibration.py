@@ -222,3 +222,22 @@ def test_the_benchmark_calibration_step_reads_validation_only(tmp_path) -> None:
     assert value["spy+conformal", "coverage_95"] == pytest.approx(0.95, abs=0.03)
     assert wild_value["spy+conformal", "coverage_95"] < 0.5
     assert ("spy", "coverage_95") not in value  # the raw rows are the pair's own, not repeated here
+
+
+def test_seed_ensembles_skip_identical_seeds_and_two_seed_point_estimators(tmp_path) -> None:
+    from benchmark import uncertainty
+
+    rng = np.random.default_rng(6)
+    truth, runs = rng.normal(size=(200, 4)), np.repeat(np.arange(10), 20)
+
+    def pairs(name: str, preds: list[Prediction]) -> list:
+        return [uncertainty.save_pair(tmp_path / f"{name}{k}.npz", {}, p, p, {}) for k, p in enumerate(preds)]
+
+    same = Prediction(np.zeros((200, 4)))
+    assert uncertainty.ensemble_variants("static", pairs("s", [same, same]), truth, runs) == {}
+    points = [Prediction(rng.normal(size=(200, 4))) for _ in range(3)]
+    assert uncertainty.ensemble_variants("pinn", pairs("p", points[:2]), truth, runs) == {}
+    three = uncertainty.ensemble_variants("pinn", pairs("q", points), truth, runs)
+    assert set(three) == {"pinn-ensemble", "pinn-ensemble+conformal", "pinn-ensemble+scaled"}
+    probabilistic = [Prediction(p.mean, np.ones((200, 4))) for p in points[:2]]
+    assert "lstm-ensemble+conformal" in uncertainty.ensemble_variants("lstm", pairs("b", probabilistic), truth, runs)
