@@ -5,7 +5,7 @@ KL over |D| = 40 000 samples that spread is a small fraction of the error, so it
 far less than their nominal level. DBPnet-Cal keeps the whole network (DPC encoder, mean-field
 Bayesian MLP, NS-Dropout, KL(Q || P) / |D|, physics loss) and widens the Bayesian output layer
 from 4 to 8 units: per wheel a mean mu and a log-variance of the observation noise,
-``log sigma_a^2 = m + softplus(raw - m)`` (a smooth floor m = ``min_log_var``).
+``log sigma_a^2 = min(m + softplus(raw - m), 10)`` (a smooth floor m = ``min_log_var``, a cap against overflow).
 
 Likelihood per row (standardised loads), averaged over the K weight samples, then the physics
 term of DBPnet on the means, ``+ w_p ||mu - f||^2``, and KL(Q || P) / |D| per mini-batch:
@@ -52,6 +52,7 @@ from estimators.training import Batch, squared_error
 from estimators.variational import sample_var
 
 LIKELIHOODS = ("gaussian", "beta-nll")
+MAX_LOG_VAR = 10.0  # cap of log sigma_a^2 (standardised): sigma_a <= 148 target stds
 
 
 @dataclass(frozen=True)
@@ -65,9 +66,10 @@ class DBPnetCalConfig(DBPnetConfig):
 
 
 def split_heads(out: torch.Tensor, min_log_var: float) -> tuple[torch.Tensor, torch.Tensor]:
-    """(S, B, 8) network outputs -> means (S, B, 4) and floored log-variances (S, B, 4)."""
+    """(S, B, 8) network outputs -> means (S, B, 4) and log-variances (S, B, 4), floored smoothly and capped at
+    :data:`MAX_LOG_VAR` (far outside the training data, e.g. an unseen vehicle, the raw output overflowed exp)."""
     mu, raw = out[..., :4], out[..., 4:]
-    return mu, min_log_var + F.softplus(raw - min_log_var)
+    return mu, (min_log_var + F.softplus(raw - min_log_var)).clamp(max=MAX_LOG_VAR)
 
 
 def heteroscedastic_nll(mu: torch.Tensor, log_var: torch.Tensor, target: torch.Tensor, beta: float) -> torch.Tensor:

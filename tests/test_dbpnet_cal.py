@@ -27,11 +27,14 @@ def test_moment_points_give_the_mixture_mean_and_variance_exactly():
     torch.testing.assert_close(sample_var(points), mixture_var)
 
 
-def test_log_variance_floor_is_smooth_and_only_binds_far_below_it():
+def test_log_variance_floor_is_smooth_and_the_cap_keeps_far_inputs_finite():
     raw = torch.tensor([-50.0, -9.0, 0.0, 3.0], dtype=torch.float64)
     _, log_var = split_heads(torch.cat([torch.zeros(4, dtype=torch.float64), raw]).view(1, 1, 8), -9.0)
     assert torch.all(log_var >= -9.0) and log_var[0, 0, 1] > -9.0
     torch.testing.assert_close(log_var[0, 0, 2:], raw[2:], atol=1e-3, rtol=0)
+    far = torch.full((1, 1, 8), 1e4, dtype=torch.float32)  # an input far outside the training data
+    points = moment_points(far, -9.0)
+    assert torch.isfinite(points).all() and torch.isfinite(sample_var(points)).all()
 
 
 def test_gaussian_nll_matches_torch_and_beta_nll_reweights_by_the_detached_variance():
