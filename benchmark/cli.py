@@ -251,6 +251,8 @@ def run(
                          "wheel speeds, rack, vehicle speed), paper (the paper's 37 channels) or no-load-cell (full without the strut forces)."),
     search_trials: int | None = typer.Option(None, "--search-trials", help="Hyperparameter-search trials on validation per learned "
                                              "estimator (default: the preset's; 0: the configs' defaults)."),
+    ensemble: bool = typer.Option(False, "--ensemble", help="Also score each estimator's training seeds as one ensemble "
+                                  "(rows <estimator>-ensemble, raw and calibrated on validation)."),
 ) -> None:
     """Select each learned estimator's configuration on validation, train it once per seed, score it on the test split."""
     from benchmark.data import runs_of
@@ -295,7 +297,7 @@ def run(
         preset = dataclasses.replace(preset, variation=variation or preset.variation)
     config = RunConfig("run", chosen, preset, presets.candidates(names), _seeds(seeds, preset), split,
                        out or default_out, data_dir, force, record, data=data, executor=executor, workers=workers,
-                       ray_address=ray_address, inputs=inputs, search_trials=search_trials)
+                       ray_address=ray_address, inputs=inputs, search_trials=search_trials, ensemble=ensemble)
     _execute(config, as_json)
 
 

@@ -49,7 +49,7 @@ import json
 import os
 import sys
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import AbstractContextManager, contextmanager
 from dataclasses import dataclass
 from datetime import datetime, timezone
@@ -61,7 +61,7 @@ import pandas as pd
 import pyarrow as pa
 
 import estimators
-from benchmark import intervals, metrics, report
+from benchmark import intervals, metrics, report, uncertainty
 from benchmark import results as res
 from benchmark import search as hp
 from benchmark.data import DEFAULT_CACHE, Dataset, ensure_dataset, register_vehicles, user_dataset
@@ -76,7 +76,7 @@ from suspension_sim.mjcf import CORNERS
 from suspension_sim.provenance import versions
 
 MAX_STORED_ERRORS = 200_000  # rows of errors kept per pair for the histograms
-PAIR_FORMAT = 3  # what a pair's .npz holds (3: per-run sums for the intervals, predictions file); in the fingerprint
+PAIR_FORMAT = 4  # what a pair's files hold (3: per-run sums for the intervals, predictions file; 4: calibrated variants); in the fingerprint
 VERSIONED = ("wheel-load-lab", "numpy", "scipy", "pandas", "pyarrow", "torch", "mujoco", "numba", "rerun-sdk")
 
 
@@ -106,6 +106,7 @@ class RunConfig:
     ray_address: str | None = None  # join this Ray cluster (executor ray); None: a local Ray
     inputs: str = "full"  # the input set of every estimator (estimators.features.INPUT_SETS)
     search_trials: int | None = None  # hyperparameter-search trials per learned estimator; None: the preset's
+    ensemble: bool = False  # also score each candidate's training seeds as one ensemble (rows <label>-ensemble)
 
 
 @dataclass(frozen=True)
@@ -249,12 +250,14 @@ def run_scenario(config: RunConfig, scenario: BenchScenario, layout: res.Layout,
         done[task.cand.label, task.seed] = outcome
     frames = [done[c.label, seed][0] for c in candidates for seed in config.seeds]  # the serial order, whoever trained
     pairs = [done[c.label, seed][1] for c in candidates for seed in config.seeds]
-    table = res.concat(frames)
+    ensembles, ensemble_diag = _ensembles(config, candidates, scenario, layout, val, test)
+    table = res.concat([*frames, ensembles])
     res.write(table, layout.root)
     parts = report.breakdown(layout, context(config), config.seeds)
     ivals = report.interval_summary(layout, context(config), scenario.name, config.seeds)
     plots = [(caption, path.relative_to(layout.root))
-             for caption, path in report.scenario_plots(layout, context(config), scenario.title, min(config.seeds), parts)]
+             for caption, path in [*report.scenario_plots(layout, context(config), scenario.title, min(config.seeds), parts),
+                                   *_uncertainty_plots(config, candidates, layout, scenario, ensemble_diag)]]
     training = report.fit_records(layout, context(config), config.seeds)
     plots += [(caption, path.relative_to(layout.root)) for caption, path in report.learning_curve_plots(layout, scenario.title, training)]
     summary = {**_header(config), "scenario": dataclasses.asdict(scenario),
@@ -355,7 +358,7 @@ def _pair_files(task: PairTask) -> dict[str, Path]:
     layout = res.Layout(task.root)
     return {"record": layout.pair(task.cand.label, task.seed, ".json"), "rows": layout.pair(task.cand.label, task.seed, ".parquet"),
             "model": layout.model(task.cand.label, task.seed), "arrays": layout.pair(task.cand.label, task.seed, ".npz"),
-            "predictions": layout.predictions(task.cand.label, task.seed)}
+            "predictions": layout.predictions(task.cand.label, task.seed), "uncertainty": layout.pair(task.cand.label, task.seed, uncertainty.SUFFIX)}
 
 
 def _reuse_pair(task: PairTask, layout: res.Layout, display: Display) -> tuple[pd.DataFrame, Pair] | None:
@@ -402,8 +405,9 @@ def run_pair(task: PairTask, data: tuple[pd.DataFrame, pd.DataFrame | None, pd.D
     pred = est.predict(test)
     predict_s = time.perf_counter() - t0
     names = metrics.metric_names(task.cand.estimator, pred.std is not None)
-    table = res.frame(metrics.score(truth, pred.mean, pred.std, test[VEHICLE_KEY].to_numpy(), names, estimator=task.cand.label,
-                                    scenario=task.scenario.name, split=task.config.split, seed=task.seed))
+    keys = {"estimator": task.cand.label, "scenario": task.scenario.name, "split": task.config.split, "seed": task.seed}
+    table = res.frame(metrics.score(truth, pred.mean, pred.std, test[VEHICLE_KEY].to_numpy(), names, **keys)
+                      + _calibrated_rows(est, val, test, pred, files["uncertainty"], keys))
     est.save(files["model"])
     res.write_parquet(table, files["rows"])
     arrays = {"window_mean": pred.mean[window], "errors": (pred.mean - truth)[:: max(1, -(-len(truth) // MAX_STORED_ERRORS))].astype(np.float32)}
@@ -418,7 +422,7 @@ def run_pair(task: PairTask, data: tuple[pd.DataFrame, pd.DataFrame | None, pd.D
     res.write_predictions(files["predictions"], task.cand.label, task.seed, test[list(res.PREDICTION_KEYS[2:])], CORNERS,
                           truth, pred.mean, pred.std)
     rmse = float(table[(table.metric == "rmse") & (table.vehicle == res.ALL) & (table.wheel == res.ALL)].value.iloc[0])
-    sha = {name: sha256_file(files[name]) for name in ("rows", "model", "arrays", "predictions")}
+    sha = {name: sha256_file(files[name]) for name in ("rows", "model", "arrays", "predictions", "uncertainty")}
     res.write_json({"label": task.cand.label, "estimator": task.cand.estimator, "seed": task.seed, "fingerprint": task.fingerprint,
                     "config": task.est_config, "fit_s": fit_s, "predict_s": predict_s, "test_samples": len(test), "rmse_N": rmse,
                     "fit_record": _fit_record(est), "files_sha256": sha}, files["record"])  # last: the pair counts as finished once its record is there
@@ -445,6 +449,69 @@ def _stop_note(est: estimators.Estimator) -> str:
     """``, 23 epochs, converged`` for the log line of a learned estimator ('' otherwise)."""
     record = getattr(est, "fit_record_", None)
     return "" if record is None else f", {record.epochs} epochs, {record.stop_reason}"
+
+
+# ---------------------------------------------------------------------------------------------
+# Calibrated uncertainty (benchmark.uncertainty): validation first, the test split after
+# ---------------------------------------------------------------------------------------------
+
+def _calibrated_rows(est: estimators.Estimator, val: pd.DataFrame | None, test: pd.DataFrame, pred: estimators.Prediction,
+                     path: Path, keys: dict[str, Any]) -> list[dict[str, Any]]:
+    """The calibration step of one pair: calibrators fitted on the validation runs' predictions alone, then applied to
+    the test prediction ``pred``; writes the pair's uncertainty file and returns the calibrated variants' rows."""
+    truth = test[list(TARGETS)].to_numpy(float)
+    val_pred, calibrators = None, {}
+    if val is not None and len(val):
+        val_pred = est.predict(val)
+        calibrators = uncertainty.fit_calibrators(val[list(TARGETS)].to_numpy(float), val_pred, val[RUN_KEY].to_numpy())
+    dists = uncertainty.variants(keys["estimator"], pred, calibrators)
+    uncertainty.save_pair(path, calibrators, val_pred, pred, uncertainty.diagnostics(truth, dists))
+    return uncertainty.score_variants(truth, test[VEHICLE_KEY].to_numpy(), dists, skip=(keys["estimator"],), **keys)
+
+
+ENSEMBLE_SEED = -1  # the seed column of an ensemble's rows: every training seed combined
+
+
+def _ensembles(config: RunConfig, candidates: Sequence[Candidate], scenario: BenchScenario, layout: res.Layout,
+               val: pd.DataFrame | None, test: pd.DataFrame) -> tuple[pd.DataFrame, dict[str, np.ndarray]]:
+    """With ``config.ensemble`` and several seeds: every candidate's seeds as one ensemble, calibrated on validation
+    (:func:`benchmark.uncertainty.ensemble_variants`); its results rows and reliability / PIT diagnostics."""
+    if not config.ensemble or len(config.seeds) < 2 or val is None or not len(val):
+        return res.frame([]), {}
+    truth = test[list(TARGETS)].to_numpy(float)
+    val_truth, val_runs = val[list(TARGETS)].to_numpy(float), val[RUN_KEY].to_numpy()
+    rows: list[dict[str, Any]] = []
+    diag: dict[str, np.ndarray] = {}
+    for cand in candidates:
+        paths = [layout.pair(cand.label, seed, uncertainty.SUFFIX) for seed in config.seeds]
+        dists = uncertainty.ensemble_variants(cand.label, paths, val_truth, val_runs)
+        rows += uncertainty.score_variants(truth, test[VEHICLE_KEY].to_numpy(), dists, errors=(cand.label + uncertainty.ENSEMBLE,),
+                                           estimator=cand.label, scenario=scenario.name, split=config.split, seed=ENSEMBLE_SEED)
+        diag.update(uncertainty.diagnostics(truth, dists))
+    return res.frame(rows), diag
+
+
+def _uncertainty_plots(config: RunConfig, candidates: Sequence[Candidate], layout: res.Layout, scenario: BenchScenario,
+                       ensemble_diag: dict[str, np.ndarray]) -> list[tuple[str, Path]]:
+    """Reliability diagram and PIT histograms of every variant (first training seed, and the ensembles)."""
+    seed = min(config.seeds)
+    diag: dict[str, np.ndarray] = {}
+    for cand in candidates:
+        path = layout.pair(cand.label, seed, uncertainty.SUFFIX)
+        if path.is_file():
+            with np.load(path) as f:
+                diag.update({k: f[k] for k in f.files if k.startswith(("reliability/", "pit/"))})
+    diag.update(ensemble_diag)
+    titles = {k: t for k, t in report.variant_titles(context(config).titles, [k.split("/", 1)[1] for k in diag if k.startswith("pit/")]).items()
+              if f"pit/{k}" in diag}
+    if not titles:
+        return []
+    where = f"{scenario.title}, split '{config.split}' (test; seed {seed}, ensembles over every seed)"
+    return [("Reliability diagram: nominal against observed coverage of the central intervals",
+             report.plot_reliability(layout.plots / "reliability.png", f"Reliability, {where}", metrics.ECE_LEVELS,
+                                     {t: diag[f"reliability/{k}"] for k, t in titles.items()})),
+            ("PIT histograms (flat when calibrated)",
+             report.plot_pit(layout.plots / "pit.png", f"PIT, {where}", {t: diag[f"pit/{k}"] for k, t in titles.items()}))]
 
 
 # ---------------------------------------------------------------------------------------------

@@ -77,13 +77,20 @@ def dbpnet_space(trial: optuna.Trial) -> dict[str, Any]:
             "rho0": trial.suggest_float("rho0", -8.0, -3.0), "ns_sigma": trial.suggest_float("ns_sigma", 0.3, 2.0)}
 
 
+def dbpnet_cal_space(trial: optuna.Trial) -> dict[str, Any]:
+    """DBPnet's space without w_d (its NLL replaces the data loss's weight)."""
+    return {"hidden": _widths(trial), "lr": _lr(trial), "rho0": trial.suggest_float("rho0", -8.0, -3.0),
+            "ns_sigma": trial.suggest_float("ns_sigma", 0.3, 2.0)}
+
+
 def sllm_residual_space(trial: optuna.Trial) -> dict[str, Any]:
     """The correction network's size and learning rate."""
     return {"hidden": _widths(trial), "lr": _lr(trial)}
 
 
 SEARCH_SPACES: dict[str, SearchSpace] = {"lstm": lstm_space, "pinn": pinn_space, "apinn": apinn_space, "bpinn": bpinn_space,
-                                         "dbpnet": dbpnet_space, "sllm-residual": sllm_residual_space}
+                                         "dbpnet": dbpnet_space, "sllm-residual": sllm_residual_space,
+                                         "dbpnet-cal": dbpnet_cal_space}
 
 
 @dataclasses.dataclass(frozen=True)
