@@ -135,7 +135,7 @@ class DBPnetCal(DBPnet):
         pred = super().predict(frames)
         return pred if self.calibrator_ is None else self.calibrator_.prediction(pred)
 
-    def online(self, spec: InputSpec = InputSpec()) -> OnlineDBPnet | CalibratedOnline:
+    def online(self, spec: InputSpec | None = None) -> OnlineDBPnet | CalibratedOnline:
         """DBPnet's online predictor, its std scaled as in ``predict``."""
         inner = super().online(spec)
         return inner if self.calibrator_ is None else CalibratedOnline(inner, self.calibrator_)

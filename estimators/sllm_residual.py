@@ -36,6 +36,7 @@ from estimators.bayes import BayesMLP
 from estimators.features import Inputs, make_inputs
 from estimators.physics import physics_loads
 from estimators.training import Batch, NetConfig, PhysicsInformedEstimator
+from suspension_sim.sllm.estimation import CHANNELS
 
 
 @dataclass(frozen=True)
@@ -59,6 +60,7 @@ class SLLMResidual(PhysicsInformedEstimator):
     """SLLM estimate + MLP correction trained on the SLLM's residual, heteroscedastic std (module docstring)."""
 
     name = "sllm-residual"
+    required_channels: ClassVar[tuple[str, ...]] = CHANNELS  # the SLLM's, strut forces included: n/a without load cells
     probabilistic = True
     config_class: ClassVar[type[EstimatorConfig]] = SLLMResidualConfig
     config: SLLMResidualConfig

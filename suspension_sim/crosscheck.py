@@ -121,7 +121,9 @@ class LoopSolver:
 
 
 def kinematics_error(vehicle: Vehicle, rack_steps: int = 5, travel_steps: int = 7) -> dict[str, float]:
-    """Largest distance (m) per corner between SLLM hardpoints and MuJoCo's, over rack x damper travel."""
+    """Largest distance (m) per corner between SLLM hardpoints and MuJoCo's, over rack x damper travel, on the rigid
+    linkage (:func:`suspension_sim.elasto.rigid`: the SLLM's kinematics have no bushings)."""
+    vehicle = rigid(vehicle)
     vm = vehicle_model(vehicle)
     solver = LoopSolver(compile_model(vehicle))
     ranges = {}

@@ -146,9 +146,10 @@ def test_tables_match_the_tidy_file(smoke: tuple[list[str], Path, str]) -> None:
         assert bold == ({TITLES.get(test["best"], test["best"])} if test["significant"] else set())
     per_wheel = _markdown_table(text, "RMSE (N) per wheel")
     fl = _expected_cells(table, "rmse", wheel="fl")
-    assert all(_plain(per_wheel[TITLES.get(k, k)][0]).startswith(f"{float(v.split(' ')[0]):.1f} [") for k, v in fl.items())
+    trained = {k for k in table.estimator.unique() if "+" not in k and not k.endswith("-ensemble")}  # pairs, not variants
+    assert all(_plain(per_wheel[TITLES.get(k, k)][0]).startswith(f"{float(v.split(' ')[0]):.1f} [") for k, v in fl.items() if k in trained)
     per_manoeuvre = _markdown_table(text, "RMSE per manoeuvre (N)")
-    assert len(per_manoeuvre) == len(table.estimator.unique())
+    assert len(per_manoeuvre) == len(trained)
 
 
 @pytest.mark.slow

@@ -336,7 +336,7 @@ def test_an_estimator_from_another_package_runs_with_module_class(plugin_registr
     assert "mean_load" in base.available()
     from benchmark import results as res
 
-    assert set(res.read(out / res.PARQUET_NAME)["estimator"]) == {"static", "mean_load"}
+    assert set(res.read(out / res.PARQUET_NAME)["estimator"]) == {f"{e}{v}" for e in ("static", "mean_load") for v in ("", "+conformal", "+scaled")}
     assert "mean_load" in (out / "report.md").read_text()
 
 
@@ -372,4 +372,4 @@ def test_the_entry_point_group_registers_installed_plugins(plugin_registry: Path
         """))
     assert base.available()[-1] == "ep_mean" and base.get("ep_mean").__module__ == "own_plugin_ep"
     est = base.create("ep_mean")
-    assert dataclasses.asdict(est.config) == {"seed": 0, "device": "cpu"}
+    assert dataclasses.asdict(est.config) == {"seed": 0, "device": "cpu", "inputs": "full"}

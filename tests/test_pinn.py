@@ -43,7 +43,7 @@ def test_same_seed_same_model(frames, quarter_car_physics):
 def test_physics_term_pulls_the_network_to_the_physics(frames, fit_simulated, quarter_car_physics):
     """w_d = 0: the network can only learn the physics loads, so it must reproduce them."""
     train, val = frames
-    est = fit_simulated(PINN, train, max_epochs=25, w_d=0.0, w_p=1.0, seed=1)
+    est = fit_simulated(PINN, train, max_epochs=25, w_d=0.0, w_p=1.0, seed=1, inputs="paper")  # the paper's inputs: fewer to fit on 8 s runs
     f = physics_loads(val, quarter_car_physics)
     truth = val[[f"{c}_fz_N" for c in ("fl", "fr", "rl", "rr")]].to_numpy()
     pred = est.predict(val).mean

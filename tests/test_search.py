@@ -108,6 +108,6 @@ def test_no_load_cell_lists_the_estimators_that_need_it_as_not_applicable(tmp_pa
     table = run(config, recording_display())
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())
     assert set(summary["not_applicable"]) == {"sllm", "ekf"} and "fl_strut_force_N" in summary["not_applicable"]["ekf"]
-    assert set(table.estimator) == {"static"}
+    assert set(table.estimator) == {"static", "static+conformal", "static+scaled"}  # the floor and its calibrated intervals
     report = (tmp_path / "out" / "report.md").read_text()
     assert "| SLLM | n/a |" in report and "SLLM: n/a (sllm: not applicable with inputs 'no-load-cell'" in report
