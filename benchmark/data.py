@@ -70,6 +70,8 @@ class Dataset:
 
 def config_hash(spec: DataSpec) -> str:
     fields = dataclasses.asdict(spec)
+    if fields["components"] is None:  # all of the level's: the key of the datasets from before components
+        del fields["components"]
     if spec.vehicles and any(is_vehicle_path(v) for v in spec.vehicles):
         fields["vehicles"] = [_vehicle_key(v) for v in spec.vehicles]
     blob = json.dumps({"spec": fields, "format_version": ds.FORMAT_VERSION}, sort_keys=True)
@@ -95,7 +97,8 @@ def ensure_dataset(spec: DataSpec, cache: Path = DEFAULT_CACHE, workers: int | N
     log(f"dataset {key} ({describe(spec)}) under {root}")
     result = generate(spec.group, scenario=spec.scenario, vehicles="all" if spec.vehicles is None else list(spec.vehicles),
                       seeds=spec.seeds, out=root, workers=workers, executor=executor, ray_address=ray_address,
-                      duration_s=spec.duration_s, progress=progress, on_wait=log, variation=spec.variation)
+                      duration_s=spec.duration_s, progress=progress, on_wait=log, variation=spec.variation,
+                      components=spec.components)
     log(result.summary() if result.generated else f"dataset {key}: cached ({result.runs} runs)")
     runs = pd.DataFrame(list(result.entries)).sort_values("run_id", ignore_index=True)
     digest = hashlib.sha256("".join(f"{r.run_id} {r.sha256}\n" for r in runs.itertuples()).encode()).hexdigest()
@@ -107,7 +110,8 @@ def describe(spec: DataSpec) -> str:
     scenario = "all scenarios" if spec.scenario is None else spec.scenario
     length = "" if spec.duration_s is None else f", {spec.duration_s:g} s"
     group = "every group" if spec.group == "*" else f"group {spec.group}"
-    return f"{group}: {scenario}; {vehicles}; {spec.seeds} seeds{length}; variation {spec.variation}"
+    parts = "" if spec.components is None else f" ({', '.join(spec.components)} only)"
+    return f"{group}: {scenario}; {vehicles}; {spec.seeds} seeds{length}; variation {spec.variation}{parts}"
 
 
 

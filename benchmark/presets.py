@@ -42,6 +42,7 @@ class DataSpec:
     seeds: int
     duration_s: float | None
     variation: str = "production"  # suspension_sim.variation.LEVELS: the as-built instance each run drives
+    components: tuple[str, ...] | None = None  # suspension_sim.variation.COMPONENTS that vary; None: all of the level's (not hashed)
 
 
 @dataclass(frozen=True)
@@ -87,13 +88,14 @@ class Preset:
     variation: str = "production"  # the datasets' --variation level (suspension_sim.variation.LEVELS)
     search_trials: int = 0  # Optuna trials per learned estimator on validation (benchmark.search); 0: the configs' defaults
     search_budget: Budget | None = None  # training budget of one trial; None: ``budget``
+    components: tuple[str, ...] | None = None  # the datasets' variation components (DataSpec.components); None: all of the level's
 
     def overrides_for(self, estimator: str) -> dict[str, Any]:
         return dict(dict(self.overrides).get(estimator, ()))
 
     def data_spec(self, scenario: BenchScenario) -> DataSpec:
         vehicles = self.fs_vehicles if scenario.fs else self.vehicles
-        return DataSpec(scenario.group, scenario.scenario, vehicles, self.data_seeds, self.duration_s, self.variation)
+        return DataSpec(scenario.group, scenario.scenario, vehicles, self.data_seeds, self.duration_s, self.variation, self.components)
 
 
 PRESETS: dict[str, Preset] = {p.name: p for p in (

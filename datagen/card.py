@@ -339,6 +339,10 @@ def data_card(root: str | Path, manifest: dict[str, Any]) -> str:
     for level in levels:
         n = sum(str(m.get("variation", "none")) == level for m in metas.values())
         add(VARIATION.get(level, level) + (f" ({n} runs)" if len(levels) > 1 else "") + "\n")
+    subsets = sorted({", ".join(m["components"]) for m in metas.values() if m.get("components")})
+    if subsets:
+        add("Only these components of the level vary (`--components`; the others stay as in the ideal plant): "
+            + "; ".join(f"`{c}`" for c in subsets) + ".\n")
     add("## Versions\n")
     for v in versions:
         pinned = json.loads(v)

@@ -14,8 +14,8 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from datagen.choices import OneOf, add_version_option, fail, option
-from suspension_sim.variation import LEVELS
+from datagen.choices import NameList, OneOf, add_version_option, fail, option
+from suspension_sim.variation import COMPONENTS, LEVELS
 from suspension_sim.vehicle import VehicleFileError, load_vehicle, vehicle_names
 
 if TYPE_CHECKING:
@@ -38,6 +38,7 @@ _AS_GENERATE = "{kind}: unknown '{value}'; valid: {valid}"  # the wording of dat
 GROUP = OneOf("group", _groups, shown=("normal", "emergency", "fs", "all"), message=_AS_GENERATE)  # shown: registry.GROUPS (tested)
 EXECUTOR = OneOf("executor", ("process", "ray"), message=_AS_GENERATE)  # datagen.generate.EXECUTORS (tested)
 VARIATION = OneOf("variation", LEVELS, message=_AS_GENERATE)
+COMPONENT_NAMES = NameList("component", COMPONENTS)
 VARIATION_HELP = ("As-built vehicle instance per run: none (the ideal plant: rigid linkage, no ABS/ESC, drive reaction on the upright), "
                   "production (load state, tolerances, dampers, load cell, bushings, half-shafts, ABS/ESC) or worn.")
 INSTANCE_HELP = "an as-built instance (drawn as the run of --scenario with --seed draws it; none: the ideal plant) instead of the nominal car of the TOML"
@@ -324,6 +325,8 @@ def generate(group: str = option(..., "--group", names=GROUP, help="Scenario gro
              ray_address: str = typer.Option(None, "--ray-address", help="Ray cluster address (default: start a local Ray)."),
              duration: float = typer.Option(None, "--duration", help="Override every run's duration (s)."),
              variation: str = option("production", "--variation", names=VARIATION, help=VARIATION_HELP),
+             components: str = option(None, "--components", names=COMPONENT_NAMES,
+                                      help="Vary only these components of the level (default: all of them), e.g. one mismatch alone."),
              as_json: bool = typer.Option(False, "--json", help="Print the result (counts, throughput, every run's manifest entry) "
                                           "as JSON on stdout; progress and failures go to stderr."),
              efficiency: bool = typer.Option(False, "--efficiency", help="Then time the full step of the generated vehicles here and "
@@ -356,9 +359,12 @@ def generate(group: str = option(..., "--group", names=GROUP, help="Scenario gro
     def waiting(message: str) -> None:
         typer.echo(message, err=True)
 
+    if components is not None and variation == "none":
+        fail("--components: only with a --variation level other than none (none is the ideal plant)")
+    subset = None if components in (None, COMPONENT_NAMES.everything) else tuple(components.split(","))
     try:
         result = run_generation(group, scenario, vehicles, seeds, out, workers, executor, ray_address, duration, progress=update,
-                                on_wait=waiting, variation=variation)
+                                on_wait=waiting, variation=variation, components=subset)
     except (GenerateError, DatasetError) as exc:
         if bar.live.is_started:
             bar.stop()

@@ -68,7 +68,7 @@ from datagen.dataset import (
 from datagen.schema import RAW_RATE_HZ
 from datagen.sensors import SensorConfig, sample
 from suspension_sim import fileio
-from suspension_sim.variation import LEVELS, instance_for_run
+from suspension_sim.variation import COMPONENTS, LEVELS, instance_for_run
 from suspension_sim.vehicle import Vehicle, VehicleFileError, is_vehicle_path, load_vehicle, vehicle_names
 
 DEFAULT_VARIATION = "production"  # suspension_sim.variation.LEVELS; "none" drives the nominal vehicle
@@ -111,6 +111,7 @@ class RunTask:
     vehicle_sha256: str = ""  # of the vehicle's file (vehicle_sha256())
     loaded: Vehicle | None = None  # None: the worker loads the family vehicle of that name
     variation: str = DEFAULT_VARIATION  # suspension_sim.variation.LEVELS: the as-built instance the run drives
+    components: tuple[str, ...] | None = None  # suspension_sim.variation.COMPONENTS switched on; None: all of the level's
 
     @property
     def run_id(self) -> str:
@@ -157,12 +158,12 @@ def run_task(task: RunTask) -> dict[str, Any]:
     from scenarios.runner import run_flags, simulate
 
     vehicle = task.loaded or load_vehicle(task.vehicle)  # nominal: what the metadata's vehicle_params and the sensors' calibration know
-    instance = instance_for_run(vehicle, task.variation, task.scenario, task.seed)
+    instance = instance_for_run(vehicle, task.variation, task.scenario, task.seed, task.components)
     raw = simulate(instance.vehicle, task.scenario, task.seed, duration_s=task.duration_s)  # DivergedRunError: nothing written
     sampled = sample(raw, vehicle, task.sensors, instance.truth, plant=instance.vehicle)
     flags = run_flags(raw)
     meta = {**run_metadata(raw, vehicle, sampled, task.sensors), **flags, "vehicle_sha256": task.vehicle_sha256,
-            "variation": task.variation, "instance_truth": instance.truth}
+            "variation": task.variation, **_components_key(task.components), "instance_truth": instance.truth}
     keys = {"run_id": task.run_id, "vehicle": task.vehicle, "scenario": task.scenario, "group": task.group, "seed": task.seed}
     path = write_run(task.path, build_table({**keys, **sampled.columns}, meta))
     return {"run_id": task.run_id, "path": path.relative_to(task.root).as_posix(), "group": task.group,
@@ -170,7 +171,26 @@ def run_task(task: RunTask) -> dict[str, Any]:
             "simulated_s": len(raw.time_s) / RAW_RATE_HZ, "rolled_over": flags["rolled_over"], "spun": flags["spun"],
             "abs_active_s": flags["abs_active_s"], "esc_active_s": flags["esc_active_s"],
             "sha256": sha256_file(path), "config_sha256": task.config_sha256, "vehicle_sha256": task.vehicle_sha256,
-            "variation": task.variation, "instance_truth": instance.truth}
+            "variation": task.variation, **_components_key(task.components), "instance_truth": instance.truth}
+
+
+def _components_key(components: tuple[str, ...] | None) -> dict[str, list[str]]:
+    """``{"components": [...]}`` for a component subset, nothing for all of the level's (so such datasets keep their hashes)."""
+    return {} if components is None else {"components": list(components)}
+
+
+def check_components(components: tuple[str, ...] | list[str] | None, variation: str) -> tuple[str, ...] | None:
+    """The component subset in :data:`~suspension_sim.variation.COMPONENTS` order (None: all of the level's); GenerateError
+    (one line) for an unknown name, an empty subset or a subset at ``none`` (the ideal plant has no components to switch)."""
+    if components is None:
+        return None
+    unknown = [c for c in components if c not in COMPONENTS]
+    if unknown or not components:
+        raise GenerateError(f"components: {f'unknown {unknown[0]!r}' if unknown else 'none given'}; valid: {', '.join(COMPONENTS)}")
+    names = tuple(c for c in COMPONENTS if c in components)
+    if variation == "none":
+        raise GenerateError("components: only with a variation level other than none (none is the ideal plant)")
+    return names
 
 
 RUN_CPU_KEY = "_run_cpu_s"  # on what timed_run_task returns; taken off before the entry goes into the manifest
@@ -229,12 +249,13 @@ def _selection_key(vehicles: str | list[str]) -> str | list[str]:
 
 def plan(group: str, scenario: str | None = None, vehicles: str | list[str] = ALL, seeds: int = 1,
          out: str | Path = "data", duration_s: float | None = None, sensors: SensorConfig = SensorConfig(),
-         variation: str = DEFAULT_VARIATION) -> list[RunTask]:
-    """The runs of a selection, checked: unknown group, scenario, vehicle or variation level, or bad numbers, raise one line."""
+         variation: str = DEFAULT_VARIATION, components: tuple[str, ...] | None = None) -> list[RunTask]:
+    """The runs of a selection, checked: unknown group, scenario, vehicle, variation level or component, or bad numbers, raise one line."""
     from scenarios import registry
 
     if variation not in LEVELS:
         raise GenerateError(f"variation: unknown {variation!r}; valid: {', '.join(LEVELS)}")
+    components = check_components(components, variation)
 
     groups = registry.groups()
     if group != ALL and group not in groups:
@@ -263,7 +284,8 @@ def plan(group: str, scenario: str | None = None, vehicles: str | list[str] = AL
     if variation != "none" and bare is not None:
         raise GenerateError(f"{bare.source or bare.name}: loading: missing table (seats, boot, fuel tank, gross mass; needed by "
                             f"--variation {variation}); add it or use --variation none")
-    common = {"duration_s": duration_s, "sensors": sensors.to_dict(), "versions": run_versions(), "variation": variation}
+    common = {"duration_s": duration_s, "sensors": sensors.to_dict(), "versions": run_versions(), "variation": variation,
+              **_components_key(components)}
     tasks, matched = [], set()
     for name in in_group:
         sc = registry.get(name)
@@ -274,7 +296,7 @@ def plan(group: str, scenario: str | None = None, vehicles: str | list[str] = AL
             config_sha = _sha256_json({**common, "vehicle": vehicle_params(vehicle), "scenario": sc.to_dict()})
             for seed in range(seeds):
                 tasks.append(RunTask(sc.group, sc.name, vname, seed, str(Path(out)), duration_s, sensors, config_sha,
-                                     vehicle_sha, vehicle, variation))
+                                     vehicle_sha, vehicle, variation, components))
     if vehicles != ALL and len(matched) < len(loaded):
         lost = next(v for v in loaded if v not in matched)
         raise GenerateError(f"vehicles: {lost!r} is not meant for any selected scenario ({', '.join(in_group)})")
@@ -485,20 +507,21 @@ def generate(group: str, scenario: str | None = None, vehicles: str | list[str] 
              out: str | Path = "data", workers: int | None = None, executor: str = "process", ray_address: str | None = None,
              duration_s: float | None = None, sensors: SensorConfig = SensorConfig(),
              progress: GenerationProgress | None = None, on_wait: Callable[[str], None] | None = None,
-             variation: str = DEFAULT_VARIATION) -> GenerateResult:
-    """Generate (or finish) the data set of a selection under ``out``; see the module docstring.
+             variation: str = DEFAULT_VARIATION, components: tuple[str, ...] | None = None) -> GenerateResult:
+    """Generate (or finish) the data set of a selection under ``out``; see the module docstring. ``components``: the
+    :data:`suspension_sim.variation.COMPONENTS` the instances vary (None: all of ``variation``'s), e.g. one mismatch alone.
 
     ``on_wait`` is told (one line) when another process holds ``out`` and this one waits for it."""
     start = time.perf_counter()
     check_executor(executor, workers, ray_address)
-    tasks = plan(group, scenario, vehicles, seeds, out, duration_s, sensors, variation)
+    tasks = plan(group, scenario, vehicles, seeds, out, duration_s, sensors, variation, components)
     try:
         root = fileio.writable_dir(out, "out")
         with fileio.exclusive_lock(root, "out", wait=True, on_wait=on_wait):
             return _generate_locked(tasks, root, start, executor, workers, ray_address, progress,
                                     {"group": group, "scenario": scenario, "vehicles": _selection_key(vehicles), "seeds": seeds,
                                      "duration_s": duration_s, "sensors": sensors.to_dict(), "versions": run_versions(),
-                                     "variation": variation})
+                                     "variation": variation, **_components_key(check_components(components, variation))})
     except fileio.FileSafetyError as exc:
         raise GenerateError(str(exc)) from None
 
