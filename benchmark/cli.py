@@ -324,6 +324,47 @@ def ablation(
 
 
 @app.command()
+def mismatch(
+    scenario: str = option("emergency", "--scenario", names=OneOf("scenario", list(presets.SCENARIOS)), help="Benchmark scenario."),
+    preset_name: str = option("default", "--preset", names=PRESET, help="Dataset size and split."),
+    vehicles: str | None = typer.Option(None, "--vehicles", help="The vehicles instead of the preset's (names and .toml files)."),
+    seeds: int | None = typer.Option(None, "--seeds", help="Runs per (vehicle, manoeuvre) of every plant's dataset (default: the preset's)."),
+    out: Path | None = typer.Option(None, "--out", help="Output folder (default results/mismatch-<scenario>-<preset>/)."),
+    data_dir: Path = typer.Option(DEFAULT_CACHE, "--data-dir", help="Dataset cache folder."),
+    workers: int | None = typer.Option(None, "--workers", help="Generation runs at a time (default: the preset's)."),
+    as_json: bool = typer.Option(False, "--json", help="Print mismatch.json on stdout; logs go to stderr."),
+) -> None:
+    """Static, SLLM and EKF error on the ideal plant, production, worn and each mismatch alone (benchmark.mismatch)."""
+    from benchmark.mismatch import MismatchConfig, run_mismatch
+    from datagen.generate import GenerateError, check_executor
+    from datagen.schema import DatasetError
+    from suspension_sim.fileio import FileSafetyError
+
+    try:
+        check_executor("process", workers, None)
+    except GenerateError as exc:
+        fail(str(exc))
+    if seeds is not None and seeds < 3:
+        fail(f"--seeds must be at least 3 (train, val and test runs per vehicle and manoeuvre), got {seeds}")
+    preset = presets.preset(preset_name)
+    chosen = presets.scenarios(scenario)
+    if vehicles is not None:
+        preset = _with_vehicles(preset, vehicles, chosen)
+    if seeds is not None:
+        preset = dataclasses.replace(preset, data_seeds=seeds)
+    config = MismatchConfig(chosen[0], preset, out or Path("results") / f"mismatch-{scenario}-{preset_name}", data_dir, workers)
+    with _human_output_to_stderr(as_json):
+        try:
+            result = run_mismatch(config, RichDisplay())
+        except (SplitError, DatasetError, GenerateError, FileSafetyError) as exc:
+            fail(str(exc))
+            raise
+        console.print((config.out / "mismatch.md").read_text(), markup=False, highlight=False)
+    if as_json:
+        typer.echo(json.dumps(result, indent=2))
+
+
+@app.command()
 def perf(
     estimator_selection: str = option("all", "--estimators", names=ESTIMATORS,
                                             help="'all' or a comma list of registry names."),
