@@ -1,6 +1,6 @@
 """Data-set generation: plan the runs, execute them on a process pool or Ray, keep the manifest.
 
-A run is a pure function of (vehicle, scenario, seed, variation) -> one Parquet file (:func:`run_task`):
+A run is a pure function of (vehicle, scenario, seed, variation, components) -> one Parquet file (:func:`run_task`):
 the worker simulates, samples the sensors, writes its own file atomically and returns its
 manifest entry. Executors only schedule runs; the driver process alone writes
 ``<root>/_manifest.json``: every file with its run id, keys, rows, simulated seconds, SHA-256 and
