@@ -149,7 +149,7 @@ def test_tables_match_the_tidy_file(smoke: tuple[list[str], Path, str]) -> None:
     trained = {k for k in table.estimator.unique() if "+" not in k and not k.endswith("-ensemble")}  # pairs, not variants
     assert all(_plain(per_wheel[TITLES.get(k, k)][0]).startswith(f"{float(v.split(' ')[0]):.1f} [") for k, v in fl.items() if k in trained)
     per_manoeuvre = _markdown_table(text, "RMSE per manoeuvre (N)")
-    assert len(per_manoeuvre) == len(trained)
+    assert len(per_manoeuvre) == len({k for k in table.estimator.unique() if "+" not in k})  # the pairs and their ensembles
 
 
 @pytest.mark.slow
