@@ -35,8 +35,11 @@ travel. ``v_s ~ N(0, (sigma_s S_i / R_i(0))^2)``, ``v_x ~ N(0, sigma_x^2)``.
 Jacobians: ``dX'/dX = diag(phi I_4, I_4)``; the travel rows of H are unit rows; strut row i has
 ``dh_i/dF_i = 1 / R_i``, ``dh_i/dx_i = -(k_i z'(x_i) + h_i R_i'(x_i)) / R_i``, ``dh_i/dx_j = k_i z'(x_j) /
 R_i``. The eight measurements are processed one at a time (R is diagonal), each linearised at the
-current estimate; one whose innovation exceeds ``gate_sigma`` standard deviations is skipped (sensor
-spikes). Re-acquisition: once a measurement has been skipped ``reacquire_after`` samples in a row, the
+current estimate. One whose innovation exceeds ``gate_sigma`` standard deviations (a sensor spike, or an impact
+the process model cannot foresee) pulls only as far as the gate: its innovation is clipped to ``gate_sigma sqrt(s)``
+(a Huber-type robust update; ``robust`` False skips it instead, which held the estimate at the prediction
+through the peak of a pothole strike and gave the EKF a larger MaxError than the static floor's).
+Re-acquisition: once a measurement has violated the gate ``reacquire_after`` samples in a row, the
 filter, not the sensor, is taken to be wrong (a manoeuvre or an input the process model does not
 follow: lift-off, a spin, an accelerometer driven off by an impact): the variance of the state the
 measurement reads (the wheel load for a strut row, the travel for a travel row) is inflated by the
@@ -285,7 +288,7 @@ def predict(X: np.ndarray, P: np.ndarray, dt: float, u_prev: np.ndarray, u: np.n
 
 @njit(cache=True)
 def update(X: np.ndarray, P: np.ndarray, u: np.ndarray, y: np.ndarray, M: np.ndarray, noise: np.ndarray,
-           gate_sigma: float, rejected: np.ndarray, reacquire_after: int) -> float:
+           gate_sigma: float, rejected: np.ndarray, reacquire_after: int, robust: bool) -> float:
     """Sequential measurement update in place, with the gate and re-acquisition (module docstring); ``rejected``
     (8,) counts each measurement's consecutive skips (updated in place; ``reacquire_after`` 0: never re-acquire).
     Returns the NIS of the accepted measurements."""
@@ -299,12 +302,17 @@ def update(X: np.ndarray, P: np.ndarray, u: np.ndarray, y: np.ndarray, M: np.nda
         if innovation * innovation > gate_sigma * gate_sigma * s:
             rejected[row] += 1
             if reacquire_after <= 0 or rejected[row] < reacquire_after:
-                continue
-            state = row - Y_STRUT if row >= Y_STRUT else 4 + row  # the state this reading measures, gain H[state]
-            P[state, state] += (innovation / H[state]) ** 2
-            PH = P @ H
-            s = H @ PH + r[row]
-        rejected[row] = 0
+                if not robust:
+                    continue
+                innovation = math.copysign(gate_sigma * math.sqrt(s), innovation)  # Huber: at most the gate's pull
+            else:
+                state = row - Y_STRUT if row >= Y_STRUT else 4 + row  # the state this reading measures, gain H[state]
+                P[state, state] += (innovation / H[state]) ** 2
+                PH = P @ H
+                s = H @ PH + r[row]
+                rejected[row] = 0
+        else:
+            rejected[row] = 0
         nis += innovation * innovation / s
         K = PH / s
         X += K * innovation
@@ -315,7 +323,7 @@ def update(X: np.ndarray, P: np.ndarray, u: np.ndarray, y: np.ndarray, M: np.nda
 
 @njit(cache=True)
 def filter_runs(order: np.ndarray, starts: np.ndarray, run_models: np.ndarray, models: np.ndarray, noises: np.ndarray,
-                t: np.ndarray, U: np.ndarray, Y: np.ndarray, gate_sigma: float, reacquire_after: int, mean: np.ndarray,
+                t: np.ndarray, U: np.ndarray, Y: np.ndarray, gate_sigma: float, reacquire_after: int, robust: bool, mean: np.ndarray,
                 var: np.ndarray) -> None:
     """Filter every run: rows ``order[starts[r]:starts[r + 1]]`` of run r in time order, with the model and noise
     ``models[run_models[r]]``, ``noises[run_models[r]]``; writes the posterior wheel loads and their variances (rows, 4)."""
@@ -332,7 +340,7 @@ def filter_runs(order: np.ndarray, starts: np.ndarray, run_models: np.ndarray, m
             else:
                 prev = order[n - 1]
                 predict(X, P, t[k] - t[prev], U[prev], U[k], M, noise)
-            update(X, P, U[k], Y[k], M, noise, gate_sigma, rejected, reacquire_after)
+            update(X, P, U[k], Y[k], M, noise, gate_sigma, rejected, reacquire_after, robust)
             for i in range(4):
                 mean[k, i] = X[i]
                 var[k, i] = P[i, i]
@@ -442,7 +450,7 @@ def moment_noise(runs: _Runs, models: dict[str, np.ndarray], vehicle: str | None
 
 
 def run_filter(runs: _Runs, models: dict[str, np.ndarray], noises: dict[str, np.ndarray],
-               gate_sigma: float, reacquire_after: int) -> tuple[np.ndarray, np.ndarray]:
+               gate_sigma: float, reacquire_after: int, robust: bool) -> tuple[np.ndarray, np.ndarray]:
     """Posterior mean and variance (rows, 4) of every row; model and noise by vehicle name."""
     names = sorted(set(runs.vehicles))
     stack = np.stack([models[n] for n in names]) if names else np.zeros((0, 4, M_COLS))
@@ -450,7 +458,7 @@ def run_filter(runs: _Runs, models: dict[str, np.ndarray], noises: dict[str, np.
     run_models = np.array([names.index(v) for v in runs.vehicles], dtype=np.int64)
     n = len(runs.time)
     mean, var = np.empty((n, 4)), np.empty((n, 4))
-    filter_runs(runs.order, runs.starts, run_models, stack, noise, runs.time, runs.U, runs.Y, gate_sigma, reacquire_after, mean, var)
+    filter_runs(runs.order, runs.starts, run_models, stack, noise, runs.time, runs.U, runs.Y, gate_sigma, reacquire_after, robust, mean, var)
     return mean, var
 
 
@@ -464,7 +472,8 @@ class EKFConfig(EstimatorConfig):
 
     strut_noise_grid: tuple[float, ...] = (1.0, 0.5, 2.0, 0.25, 4.0)  # multipliers of sigma_s, tried in this order
     gate_sigma: float = 6.0  # innovation gate in standard deviations (math.inf: none)
-    reacquire_after: int = 3  # consecutive skips of a measurement before it is re-acquired (0: never)
+    reacquire_after: int = 3  # consecutive gate violations of a measurement before it is re-acquired (0: never)
+    robust: bool = True  # a violation below that count pulls as far as the gate (Huber) instead of being skipped
     max_minutes: float = 5.0  # the grid stops (best so far kept) once the budget is spent
 
 
@@ -503,7 +512,7 @@ class EKF(Estimator):
         grid = cfg.strut_noise_grid or (1.0,)
         for n, factor in enumerate(grid, start=1):
             mean, var = run_filter(tune, models, {k: _scaled(v, factor) for k, v in base.items()}, cfg.gate_sigma,
-                                   cfg.reacquire_after)
+                                   cfg.reacquire_after, cfg.robust)
             rmse = float(np.sqrt(np.mean((mean - tune.truth) ** 2)))
             if best is None or rmse < best[0]:
                 best = (rmse, factor, mean, var)
@@ -532,7 +541,7 @@ class EKF(Estimator):
         runs = _prepare(frames)
         parts = {name: self._vehicle(name) for name in set(runs.vehicles)}
         mean, var = run_filter(runs, {k: v[0] for k, v in parts.items()}, {k: v[1] for k, v in parts.items()},
-                               self.config.gate_sigma, self.config.reacquire_after)
+                               self.config.gate_sigma, self.config.reacquire_after, self.config.robust)
         return Prediction(mean, self.std_scale_ * np.sqrt(var))
 
     def tuned(self) -> dict[str, Any]:
@@ -600,7 +609,8 @@ class EKFOnline(OnlineEstimator):
                 raise ValueError(f"ekf online: run {run!r}: time {t} does not follow {state.time_s}")
             predict(state.X, state.P, t - state.time_s, state.u, U, state.model, state.noise)
             state.time_s, state.u = t, U
-        update(state.X, state.P, U, Y, state.model, state.noise, est.config.gate_sigma, state.rejected, est.config.reacquire_after)
+        update(state.X, state.P, U, Y, state.model, state.noise, est.config.gate_sigma, state.rejected, est.config.reacquire_after,
+               est.config.robust)
         return state.X[:4].copy(), est.std_scale_ * np.sqrt(np.diag(state.P)[:4])
 
     def reset(self, run_id: str | None = None) -> None:

@@ -116,7 +116,7 @@ def test_nees_and_nis_are_chi_square_on_data_from_its_own_model(models):
                     X, P = initial_state(u[k], y, M, NOISE)
                 else:
                     predict(X, P, dt, u[k - 1], u[k], M, NOISE)
-                nis[r, k] = update(X, P, u[k], y, M, NOISE, math.inf, np.zeros(Y_COLS, dtype=np.int64), 0)
+                nis[r, k] = update(X, P, u[k], y, M, NOISE, math.inf, np.zeros(Y_COLS, dtype=np.int64), 0, False)
                 e = X - x_true
                 nees[r, k] = e @ np.linalg.solve(P, e)
         for eps, dof in ((nees, STATE), (nis, Y_COLS)):
@@ -145,55 +145,94 @@ def test_beats_the_static_load_and_reports_a_calibrated_std(fitted, rmse):
     assert set(tuned["noise"]) == set(train["vehicle"]) and tuned["strut_noise_factor"] in ekf.config.strut_noise_grid
 
 
-def test_gate_rejects_a_gross_strut_outlier(fitted):
+def test_gate_bounds_the_pull_of_a_gross_strut_outlier(fitted):
+    """A one-sample spike on the front-left strut. Without a gate the estimate follows it in proportion; the
+    robust update's pull is the gate's whatever the spike's size (bounded influence); the skipping gate ignores it."""
     ekf, _, val = fitted
-    spiked = val.copy()
     row = len(val) // 3
-    spiked.loc[row, "fl_strut_force_N"] += 15000.0
     clean = ekf.predict(val).mean[row]
-    loose = EKF(gate_sigma=math.inf)
-    loose._restore(ekf._state())
-    gated_error = np.abs(ekf.predict(spiked).mean[row] - clean).max()
-    loose_error = np.abs(loose.predict(spiked).mean[row] - clean).max()
-    assert loose_error > 5000.0 and gated_error < 0.15 * loose_error
+
+    def pull(est: EKF, spike_N: float) -> float:
+        spiked = val.copy()
+        spiked.loc[row, "fl_strut_force_N"] += spike_N
+        return float(np.abs(est.predict(spiked).mean[row] - clean).max())
+
+    loose, skipping = EKF(gate_sigma=math.inf), EKF(robust=False)
+    for est in (loose, skipping):
+        est._restore(ekf._state())
+    assert pull(loose, 15000.0) > 5000.0 and pull(loose, 30000.0) > 1.9 * pull(loose, 15000.0)
+    assert pull(ekf, 30000.0) == pytest.approx(pull(ekf, 15000.0), rel=1e-6) and pull(ekf, 15000.0) < 0.7 * pull(loose, 15000.0)
+    assert pull(skipping, 15000.0) < 0.15 * pull(loose, 15000.0)
 
 
-def test_reacquires_the_strut_after_a_load_change_the_model_does_not_follow(models):
-    """Data from the filter's own model, then an unmodelled, lasting load on the front-left wheel (an impact that
-    bends something, cargo that shifts): +12 innovation stds in the true load and, through the force ratio, in the
-    strut reading. Without re-acquisition the gate rejects the strut for good and the estimate stays off by the
-    whole step; with it the filter takes the strut again after ``reacquire_after`` samples and tracks it (its model
-    still pulls the load back towards the quasi-static one, so the error is not quite that of the clean part)."""
-    M, dt, steps, k0 = models["compact"], 0.01, 400, 150
-    rng = np.random.default_rng(3)
+def _own_model_run(M: np.ndarray, steps: int, offset_N: np.ndarray, seed: int = 3) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Inputs, readings and the true front-left load of a run from the filter's own model, with ``offset_N[k]``
+    added to the true front-left load and, through the force ratio, to its strut reading (a load the model does
+    not foresee)."""
+    dt, rng = 0.01, np.random.default_rng(seed)
     u = _inputs(rng, steps)
     q_std, r_std = np.sqrt(process_variance(dt, M, NOISE)), np.sqrt(measurement_variance(M, NOISE))
-    step_N = 12.0 * np.hypot(NOISE[N_SIG_F] * M[0, M_S], NOISE[N_SIG_S] * M[0, M_S])
     x_true = np.concatenate([[M[i, M_S] + M[i, M_LX] * u[0, U_AX] + M[i, M_LY] * u[0, U_AY] for i in range(4)], np.zeros(4)])
     truth, readings = np.empty(steps), np.empty((steps, Y_COLS))
     for k in range(steps):
         if k:
             x_true = transition(x_true, dt, u[k - 1], u[k], M, NOISE) + rng.normal(0.0, q_std)
-        offset = step_N if k >= k0 else 0.0
         readings[k] = measure(x_true, u[k], M) + rng.normal(0.0, r_std)
-        readings[k, Y_STRUT] += offset / M[0, M_R0]
-        truth[k] = x_true[0] + offset
-    errors = {}
-    for after in (0, 3):
-        rejected = np.zeros(Y_COLS, dtype=np.int64)
-        est = np.empty(steps)
-        for k in range(steps):
-            if k == 0:
-                X, P = initial_state(u[k], readings[k], M, NOISE)
-            else:
-                predict(X, P, dt, u[k - 1], u[k], M, NOISE)
-            update(X, P, u[k], readings[k], M, NOISE, 6.0, rejected, after)
-            est[k] = X[0]
-        errors[after] = np.abs(est - truth)
-    before = errors[3][:k0].mean()
-    assert np.array_equal(errors[0][:k0], errors[3][:k0])  # nothing changes while nothing is rejected
-    assert errors[0][k0 + 50:].mean() > 0.8 * step_N  # locked out for good
-    assert errors[3][k0 + 50:].mean() < 0.05 * step_N and np.median(errors[3][k0 + 50:]) < 2.0 * before
+        readings[k, Y_STRUT] += offset_N[k] / M[0, M_R0]
+        truth[k] = x_true[0] + offset_N[k]
+    return u, readings, truth
+
+
+def _filtered(M: np.ndarray, u: np.ndarray, readings: np.ndarray, after: int, robust: bool) -> np.ndarray:
+    """The front-left load estimate of the gated filter (``reacquire_after`` = ``after``) over a run."""
+    rejected, est = np.zeros(Y_COLS, dtype=np.int64), np.empty(len(u))
+    for k in range(len(u)):
+        if k == 0:
+            X, P = initial_state(u[k], readings[k], M, NOISE)
+        else:
+            predict(X, P, 0.01, u[k - 1], u[k], M, NOISE)
+        update(X, P, u[k], readings[k], M, NOISE, 6.0, rejected, after, robust)
+        est[k] = X[0]
+    return est
+
+
+def _impact_N(M: np.ndarray, sigmas: float) -> float:
+    return sigmas * np.hypot(NOISE[N_SIG_F] * M[0, M_S], NOISE[N_SIG_S] * M[0, M_S])
+
+
+def test_reacquires_the_strut_after_a_load_change_the_model_does_not_follow(models):
+    """Data from the filter's own model, then an unmodelled, lasting load on the front-left wheel (an impact that
+    bends something, cargo that shifts): +12 innovation stds in the true load and, through the force ratio, in the
+    strut reading. Without re-acquisition the skipping gate rejects the strut for good and the estimate stays off
+    by the whole step; with it the filter takes the strut again after ``reacquire_after`` samples and tracks it
+    (its model still pulls the load back towards the quasi-static one, so the error is not quite that of the clean
+    part); the robust (clipped) update tracks it too."""
+    M, steps, k0 = models["compact"], 400, 150
+    step_N = _impact_N(M, 12.0)
+    u, readings, truth = _own_model_run(M, steps, np.where(np.arange(steps) >= k0, step_N, 0.0))
+    errors = {(after, robust): np.abs(_filtered(M, u, readings, after, robust) - truth)
+              for after, robust in ((0, False), (3, False), (3, True))}
+    before = errors[3, False][:k0].mean()
+    assert np.array_equal(errors[0, False][:k0], errors[3, False][:k0])  # nothing changes while nothing is rejected
+    assert errors[0, False][k0 + 50:].mean() > 0.8 * step_N  # locked out for good
+    for key in ((3, False), (3, True)):
+        assert errors[key][k0 + 50:].mean() < 0.05 * step_N and np.median(errors[key][k0 + 50:]) < 2.0 * before
+
+
+def test_robust_update_follows_a_short_impact_the_skipping_gate_misses(models):
+    """A pothole strike: +20 innovation stds on the front-left load for two samples (shorter than
+    ``reacquire_after``), in the true load and in the strut reading. The skipping gate holds the estimate at the
+    prediction through it, so its error at the peak is the whole impact; the clipped update moves the estimate towards it
+    by up to the gate at each sample, and the estimate never overshoots the true load."""
+    M, steps, k0 = models["compact"], 300, 150
+    impact_N = _impact_N(M, 20.0)
+    u, readings, truth = _own_model_run(M, steps, np.where((np.arange(steps) >= k0) & (np.arange(steps) < k0 + 2), impact_N, 0.0))
+    skipping = np.abs(_filtered(M, u, readings, 3, False) - truth)[k0:k0 + 2].max()
+    robust_est = _filtered(M, u, readings, 3, True)
+    robust = np.abs(robust_est - truth)[k0:k0 + 2].max()
+    assert skipping > 0.9 * impact_N
+    assert robust < 0.85 * skipping
+    assert np.all(robust_est[k0:k0 + 2] < truth[k0:k0 + 2])
 
 
 def test_max_error_within_the_static_floor_on_unseen_runs(fitted):
