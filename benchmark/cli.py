@@ -242,8 +242,8 @@ def run(
     executor: str = option("process", "--executor", names=EXECUTOR,
                            help="Local processes or Ray, for the generation and the (estimator, seed) pairs."),
     ray_address: str | None = typer.Option(None, "--ray-address", help="Ray cluster address (default: start a local Ray)."),
-    workers: int | None = typer.Option(None, "--workers", help="Generation runs and (estimator, seed) trainings at a time "
-                                       "(default: the preset's generation, trainings one at a time)."),
+    workers: int | None = typer.Option(None, "--workers", help="Generation runs, searches and (estimator, seed) trainings at a time "
+                                       "(default: the preset's, else one per core)."),
     variation: str | None = option(None, "--variation", names=VARIATION,
                                    help="As-built vehicle instance per generated run: none (the ideal plant: rigid, no ABS/ESC, drive on the wheel motors), production "
                                    "(the default) or worn."),

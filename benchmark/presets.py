@@ -82,7 +82,7 @@ class Preset:
     seeds: int  # training seeds
     budget: Budget
     split: SplitConfig
-    workers: int | None = None  # dataset generation processes; None: one per core
+    workers: int | None = None  # processes for the generation, the searches, the fits and the scoring; None: one per core
     overrides: tuple[tuple[str, tuple[tuple[str, Any], ...]], ...] = ()  # estimator -> config fields, beyond the budget
     keep_spun: bool = True  # keep runs that spun out (manifest ``spun``) in the splits; counted in the summary either way
     variation: str = "production"  # the datasets' --variation level (suspension_sim.variation.LEVELS)

@@ -10,15 +10,20 @@ estimators without epochs) and the SHA-256 of the pair's files, written last; it
 ``models/``. A rerun reuses every pair whose record is present with the same fingerprint and whose
 files still have their checksums, unless ``force``; a damaged pair is trained again.
 
-Pairs train one after another in this process (the default), or in parallel (``executor``, ``workers``): on a
-local pool of spawned processes with one thread each, or as Ray tasks (a local Ray, or a cluster at
-``ray_address`` whose nodes have the package and see the dataset cache and the output folder). A worker gets a
-:class:`PairTask` (names and paths), reads its frames from the cache, trains and writes its own files exactly as
-here; the parent holds the lock, checks which pairs to reuse, logs what the workers report and assembles the
-tables in the serial order. Every pair is seeded by its own config, budgets are epoch-bound and every fit runs
-on its config's torch thread count, so the results table does not depend on the executor (a pair stopped by
-its wall-clock cap aside: the report warns about those). The generation takes the same
-executor and worker count.
+A scenario runs in three phases: the selection (each learned estimator's hyperparameter search, on the training and
+validation runs), the fits (every (estimator, seed) pair, on the training and validation runs; each stores its
+model) and, once every fit is done, the scoring (each stored model, checked against its checksum, loaded and
+scored on the test runs, with its calibration fitted on the validation runs). The test frames are read after the
+last fit: no choice and no model depends on them. Each phase runs in this process or on workers (``executor``,
+``workers``; :func:`training_workers`: by default the preset's worker count, else one process per core): a local
+pool of spawned processes with one thread each, or Ray tasks (a local Ray, or a cluster at ``ray_address`` whose
+nodes have the package and see the dataset cache and the output folder), the costliest tasks first (:data:`COSTS`).
+A worker gets a task of names and paths (:class:`SearchJob`, :class:`PairTask`, :class:`ScoreTask`), reads the runs
+its phase may read from the cache and writes its own files exactly as here; the parent holds the lock, checks which
+pairs to reuse, logs what the workers report and assembles the tables in the serial order. Every pair is seeded by
+its own config, budgets are epoch-bound and every fit runs on its config's torch thread count, so the results table
+does not depend on the executor or the worker count (a pair stopped by its wall-clock cap aside: the report warns
+about those). The generation takes the same executor and worker count.
 
 The output folder is checked writable and locked (:func:`suspension_sim.fileio.exclusive_lock`)
 before the dataset step: a second ``bench`` into the same ``--out`` fails at once, naming the
@@ -31,8 +36,8 @@ written: a recording that fails leaves them in place, is noted in ``summary.json
 installed rerun-sdk can record at all is checked before anything is generated or trained.
 
 Selection comes first and sees the training and validation frames only (:func:`select_configs`: the input set's
-applicability, then the hyperparameter search of :mod:`benchmark.search`); the test frames are read after it,
-once, for the scores. Estimators that cannot work on the chosen input set (``inputs``, ``bench run --inputs``)
+applicability, then the hyperparameter search of :mod:`benchmark.search`); the test frames are read after it and
+after every fit, once, for the scores. Estimators that cannot work on the chosen input set (``inputs``, ``bench run --inputs``)
 are left out with their reason (``not_applicable`` in ``summary.json``; "n/a" in the tables).
 
 With ``data`` (``bench run --data DIR``) nothing is generated: the runs of a dataset made elsewhere
@@ -54,7 +59,7 @@ from contextlib import AbstractContextManager, contextmanager
 from dataclasses import dataclass
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any, Protocol, TypeVar
 
 import numpy as np
 import pandas as pd
@@ -102,7 +107,7 @@ class RunConfig:
     record: bool = False
     data: Path | None = None  # a dataset made elsewhere: scored, nothing generated
     executor: str = "process"  # process or ray (EXECUTORS)
-    workers: int | None = None  # parallel generation runs and training pairs; None: the preset's generation, pairs one at a time here
+    workers: int | None = None  # parallel generation runs, searches, fits and scorings; None: the preset's, else one per core
     ray_address: str | None = None  # join this Ray cluster (executor ray); None: a local Ray
     inputs: str = "full"  # the input set of every estimator (estimators.features.INPUT_SETS)
     search_trials: int | None = None  # hyperparameter-search trials per learned estimator; None: the preset's
@@ -217,14 +222,26 @@ def run_scenario(config: RunConfig, scenario: BenchScenario, layout: res.Layout,
     runs = dataset.runs if config.preset.keep_spun else dataset.runs[~dataset.runs["run_id"].isin(spun)]
     split = make_split(runs, config.split, config.preset.split)
     res.write_json(_splits_record(dataset, split, config), layout.splits)
-    train = dataset.frames(split.train)
-    val = dataset.frames(split.val) if split.val else None
+    parts_of_split = (tuple(split.train), tuple(split.val), tuple(split.test))
+    parallel = _parallel(config)
+    train, val = (None, None) if parallel else (dataset.frames(split.train), dataset.frames(split.val) if split.val else None)
     base = {"dataset": dataset.content_hash, "scenario": scenario.name, "split": _sha256(split.to_dict()), "pair_format": PAIR_FORMAT}
-    candidates, not_applicable, chosen = select_configs(config, layout, train, val, base,
-                                                        lambda line: display.log(f"[{scenario.name}] {line}"))
-    test = dataset.frames(split.test)  # after the selection: it never sees a test frame
+    candidates, not_applicable, chosen = select_configs(config, layout, (dataset, parts_of_split, train, val), base,
+                                                        lambda line: display.log(f"[{scenario.name}] {line}"), display)
+    done: dict[tuple[str, int], tuple[pd.DataFrame, Pair]] = {}
+    tasks: list[PairTask] = []
+    for cand in candidates:
+        for seed in config.seeds:
+            task = _pair_task(cand, seed, config, scenario, layout, dataset, parts_of_split, base, hp.chosen_config(chosen.get(cand.label)))
+            reused = None if config.force else _reuse_pair(task, layout, display)
+            if reused is not None:
+                done[cand.label, seed] = reused
+            else:
+                tasks.append(task)
+    fitted = dict(_fit_pairs(tasks, config, display, (train, val)))
+    test = dataset.frames(split.test)  # after the selection and every fit: no choice and no model has seen a test frame
     display.log(f"[{scenario.name}] split '{split.kind}': {len(split.train)} train, {len(split.val)} val, {len(split.test)} test runs "
-                f"({len(train)} / {0 if val is None else len(val)} / {len(test)} samples)")
+                f"({_rows(dataset, split.train)} / {_rows(dataset, split.val)} / {len(test)} samples)")
     truth = test[list(TARGETS)].to_numpy(float)
     window = report.severe_window(test, truth)
     rows = slice(*window)
@@ -234,22 +251,16 @@ def run_scenario(config: RunConfig, scenario: BenchScenario, layout: res.Layout,
                                                             imu_acc_y=test[report.AY_COLUMN].to_numpy(float)[rows],
                                                             steering_wheel_angle=test[report.STEER_COLUMN].to_numpy(float)[rows],
                                                             ay_edges=ay_edges))
-    parts_of_split = (tuple(split.train), tuple(split.val), tuple(split.test))
-    done: dict[tuple[str, int], tuple[pd.DataFrame, Pair]] = {}
-    tasks: list[PairTask] = []
-    for cand in candidates:
-        for seed in config.seeds:
-            task = _pair_task(cand, seed, config, scenario, layout, dataset, parts_of_split, window, ay_edges, base,
-                              hp.chosen_config(chosen.get(cand.label)))
-            reused = None if config.force else _reuse_pair(task, layout, display)
-            if reused is not None:
-                done[cand.label, seed] = reused
-            else:
-                tasks.append(task)
-    for task, outcome in _train_pairs(tasks, config, display, (train, val, test)):
-        done[task.cand.label, task.seed] = outcome
+    scoring = [ScoreTask(task, (int(window[0]), int(window[1])), tuple(float(e) for e in ay_edges), fitted[task.cand.label, task.seed])
+               for task in tasks]
+    if val is None and split.val and not parallel:
+        val = dataset.frames(split.val)
+    for task, outcome in _score_pairs(scoring, config, display, (val, test)):
+        done[task.pair.cand.label, task.pair.seed] = outcome
     frames = [done[c.label, seed][0] for c in candidates for seed in config.seeds]  # the serial order, whoever trained
     pairs = [done[c.label, seed][1] for c in candidates for seed in config.seeds]
+    if config.ensemble and val is None and split.val:
+        val = dataset.frames(split.val)
     ensembles, ensemble_diag = _ensembles(config, candidates, scenario, layout, val, test)
     table = res.concat([*frames, ensembles])
     res.write(table, layout.root)
@@ -265,7 +276,7 @@ def run_scenario(config: RunConfig, scenario: BenchScenario, layout: res.Layout,
                            "spec": dataclasses.asdict(dataset.spec), "runs": len(dataset.runs),
                            "generated_runs": dataset.generated},
                "split_counts": {"train": len(split.train), "val": len(split.val), "test": len(split.test),
-                                "train_samples": len(train), "test_samples": len(test)},
+                                "train_samples": _rows(dataset, split.train), "test_samples": len(test)},
                "spun_runs": {"count": len(spun), "kept": config.preset.keep_spun, "run_ids": spun,
                              **{part: sum(r in spun for r in split.part(part)) for part in ("train", "val", "test")}},
                "timing": {"dataset_s": dataset_s, "pairs": [dataclasses.asdict(p) for p in pairs],
@@ -298,10 +309,15 @@ def estimator_config(cand: Candidate, preset: Preset, seed: int, inputs: str = "
     return {"seed": seed, "inputs": inputs, **limits, **preset.overrides_for(cand.estimator), **(chosen or {}), **dict(cand.overrides)}
 
 
-def select_configs(config: RunConfig, layout: res.Layout, train: pd.DataFrame, val: pd.DataFrame | None, data: dict[str, Any],
-                   log: Callable[[str], None]) -> tuple[tuple[Candidate, ...], dict[str, str], dict[str, dict[str, Any]]]:
+Frames = tuple[Dataset, tuple[tuple[str, ...], tuple[str, ...], tuple[str, ...]], pd.DataFrame | None, pd.DataFrame | None]
+
+
+def select_configs(config: RunConfig, layout: res.Layout, frames: Frames, data: dict[str, Any], log: Callable[[str], None],
+                   display: Display) -> tuple[tuple[Candidate, ...], dict[str, str], dict[str, dict[str, Any]]]:
     """The selection phase, on training and validation frames only: the candidates applicable to the input set, the
-    reason of each one that is not, and the search record of each searched candidate (:func:`benchmark.search.select`)."""
+    reason of each one that is not, and the search record of each searched candidate (:func:`benchmark.search.select`).
+    ``frames`` is the dataset, the split's run ids and, for a search here, the train and validation frames (a search on
+    workers reads the training and validation runs itself)."""
     applicable, not_applicable = [], {}
     for cand in config.candidates:
         try:
@@ -317,13 +333,47 @@ def select_configs(config: RunConfig, layout: res.Layout, train: pd.DataFrame, v
                                                                    min(config.seeds), config.inputs, budget=trial_budget),
                            dict(c.overrides), trials, config.preset.split.seed)
              for c in applicable if hp.searchable(c.estimator)]
-    return tuple(applicable), not_applicable, hp.select(tasks, train, val, layout.root / "search", data, config.force, log)
+    dataset, split, train, val = frames
+
+    def searches(pending: list[hp.SearchTask]) -> Iterator[tuple[hp.SearchTask, dict[str, Any]]]:
+        if train is not None:
+            yield from ((task, hp.search(task, train, val, log)) for task in pending)
+            return
+        jobs = [SearchJob(task, dataset, split, _origin(task.estimator)) for task in pending]
+        for job, (record, lines) in _parallel_map(_search_job, jobs, config, display, f"searching {len(jobs)} estimators"):
+            for line in lines:
+                log(line)
+            yield job.task, record
+
+    return tuple(applicable), not_applicable, hp.select(tasks, bool(split[1]), layout.root / "search", data, config.force, searches, log)
+
+
+@dataclass(frozen=True)
+class SearchJob:
+    """One estimator's search on a worker: it reads the split's training and validation runs (never its test runs)."""
+
+    task: hp.SearchTask
+    dataset: Dataset
+    split: tuple[tuple[str, ...], tuple[str, ...], tuple[str, ...]]
+    origin: str  # module:Class of the estimator, registered again in the worker (a plug-in)
+
+    @property
+    def cost(self) -> float:
+        return COSTS.get(self.task.estimator, 1.0)
+
+
+def _search_job(job: SearchJob) -> tuple[dict[str, Any], list[str]]:
+    _worker_init()
+    _register(job.task.estimator, job.origin)
+    train, val = _frames(job.dataset, job.split, ("train", "val"))
+    lines: list[str] = []
+    return hp.search(job.task, train, val, lines.append), lines
 
 
 @dataclass(frozen=True)
 class PairTask:
     """Everything one (estimator, seed) training needs, by name and path (cheap to send to a worker): it reads
-    its frames from the dataset cache, trains, scores and writes its own files under ``root`` atomically."""
+    its training and validation frames from the dataset cache, trains and stores its model under ``root``."""
 
     cand: Candidate
     seed: int
@@ -332,26 +382,69 @@ class PairTask:
     root: Path  # the scenario's output folder (res.Layout)
     dataset: Dataset
     split: tuple[tuple[str, ...], tuple[str, ...], tuple[str, ...]]  # train, val, test run ids
-    window: tuple[int, int]  # rows of the test frames: the most severe window
-    ay_edges: tuple[float, ...]
     fingerprint: str
     est_config: dict[str, Any]  # the estimator's full config, as JSON (the record's)
     overrides: dict[str, Any]  # what the estimator is created with (:func:`estimator_config`, the search's choice included)
+    origin: str  # module:Class of the estimator, registered again in a worker (a plug-in)
 
     @property
     def tag(self) -> str:
         return f"[{self.scenario.name}] {self.cand.label} seed {self.seed}"
 
+    @property
+    def cost(self) -> float:
+        return COSTS.get(self.cand.estimator, 1.0)
+
+
+@dataclass(frozen=True)
+class Fitted:
+    """A trained pair: its model file's SHA-256, the fit's wall time and its learning curve (JSON-ready or None)."""
+
+    model_sha256: str
+    fit_s: float
+    fit_record: dict[str, Any] | None
+    note: str  # ", 23 epochs, converged" (learned estimators) or ""
+
+
+@dataclass(frozen=True)
+class ScoreTask:
+    """Scoring a trained pair on the test split (after every fit): the pair, the severe window and |a_y| bins of the
+    test frames, and the stored model's checksum."""
+
+    pair: PairTask
+    window: tuple[int, int]  # rows of the test frames: the most severe window
+    ay_edges: tuple[float, ...]
+    fitted: Fitted
+
+    @property
+    def cost(self) -> float:
+        return self.pair.cost
+
+
+# Relative CPU cost of a fit or a search (the costliest are started first on a pool); unlisted: 1.
+COSTS = {"lstm": 10.0, "dbpnet-cal": 4.0, "dbpnet": 4.0, "bpinn": 2.0, "pinn": 1.5, "apinn": 1.5, "sllm": 1.5}
+
+
+def _origin(name: str) -> str:
+    cls = estimators.get(name)
+    return f"{cls.__module__}:{cls.__qualname__}"
+
+
+def _register(name: str, origin: str) -> None:
+    """Make ``name`` creatable in this process (a plug-in registered in the parent is imported again in a worker)."""
+    try:
+        estimators.get(name)
+    except ValueError:
+        estimators.plug_in(origin)
+
 
 def _pair_task(cand: Candidate, seed: int, config: RunConfig, scenario: BenchScenario, layout: res.Layout, dataset: Dataset,
-               split: tuple[tuple[str, ...], tuple[str, ...], tuple[str, ...]], window: tuple[int, int], ay_edges: np.ndarray,
-               base: dict[str, Any], chosen: dict[str, Any]) -> PairTask:
+               split: tuple[tuple[str, ...], tuple[str, ...], tuple[str, ...]], base: dict[str, Any], chosen: dict[str, Any]) -> PairTask:
     overrides = estimator_config(cand, config.preset, seed, config.inputs, chosen)
     est = estimators.create(cand.estimator, **overrides)
     est_config = json.loads(json.dumps(dataclasses.asdict(est.config), default=str))
     fingerprint = _sha256({**base, "estimator": cand.estimator, "config": est_config})
-    return PairTask(cand, seed, config, scenario, layout.root, dataset, split, (int(window[0]), int(window[1])),
-                    tuple(float(e) for e in ay_edges), fingerprint, est_config, overrides)
+    return PairTask(cand, seed, config, scenario, layout.root, dataset, split, fingerprint, est_config, overrides, _origin(cand.estimator))
 
 
 def _pair_files(task: PairTask) -> dict[str, Path]:
@@ -370,30 +463,30 @@ def _reuse_pair(task: PairTask, layout: res.Layout, display: Display) -> tuple[p
     return rows, Pair(task.cand.label, task.seed, True, record["fit_s"], record["predict_s"], record["test_samples"])
 
 
-_FRAMES: dict[tuple[str, str, int], tuple[pd.DataFrame, pd.DataFrame | None, pd.DataFrame]] = {}
+_FRAMES: dict[tuple[str, str, tuple[str, ...]], pd.DataFrame] = {}
 
 
-def _frames(task: PairTask) -> tuple[pd.DataFrame, pd.DataFrame | None, pd.DataFrame]:
-    """The task's train, val and test frames, read (verified) once per worker process and split."""
-    key = (str(task.dataset.root), task.dataset.content_hash, hash(task.split))
-    if key not in _FRAMES:
-        _FRAMES.clear()  # one split at a time
-        train, val, test = task.split
-        d = task.dataset
-        _FRAMES[key] = (d.frames(train), d.frames(val) if val else None, d.frames(test))
-    return _FRAMES[key]
+def _frames(dataset: Dataset, split: tuple[tuple[str, ...], tuple[str, ...], tuple[str, ...]], parts: tuple[str, ...]) -> list[pd.DataFrame | None]:
+    """The split's frames of ``parts`` (train, val, test), read (verified) once per worker process; None for an empty part."""
+    out: list[pd.DataFrame | None] = []
+    for part in parts:
+        ids = split[("train", "val", "test").index(part)]
+        key = (str(dataset.root), dataset.content_hash, ids)
+        if key not in _FRAMES and ids:
+            if len(_FRAMES) > 2:
+                _FRAMES.clear()  # one split at a time
+            _FRAMES[key] = dataset.frames(ids)
+        out.append(_FRAMES.get(key))
+    return out
 
 
-def run_pair(task: PairTask, data: tuple[pd.DataFrame, pd.DataFrame | None, pd.DataFrame] | None = None,
-             display: Display | None = None) -> tuple[pd.DataFrame, Pair, list[str]]:
-    """Train, score and store one pair (in this process or a worker); returns its results rows, its timing and
-    the lines it logged (a worker's lines are printed by the parent)."""
-    lines: list[str] = []
-    train, val, test = data if data is not None else _frames(task)
-    truth = test[list(TARGETS)].to_numpy(float)
-    window = slice(*task.window)
+def fit_pair(task: PairTask, data: tuple[pd.DataFrame, pd.DataFrame | None] | None = None,
+             display: Display | None = None) -> tuple[Fitted, list[str]]:
+    """Train one pair on its training and validation frames (in this process or a worker) and store its model; its
+    checksum, timing and learning curve, and the lines it logged. No test frame is read here."""
+    _register(task.cand.estimator, task.origin)
+    train, val = data if data is not None else _frames(task.dataset, task.split, ("train", "val"))
     est = estimators.create(task.cand.estimator, **task.overrides)
-    files = _pair_files(task)
     t0 = time.perf_counter()
     if display is not None:
         with display.training(f"{task.tag}: training") as progress:
@@ -401,36 +494,50 @@ def run_pair(task: PairTask, data: tuple[pd.DataFrame, pd.DataFrame | None, pd.D
     else:
         est.fit(train, val)
     fit_s = time.perf_counter() - t0
+    model = est.save(_pair_files(task)["model"])
+    fitted = Fitted(sha256_file(model), fit_s, _fit_record(est), _stop_note(est))
+    return fitted, [f"{task.tag}: trained ({fit_s:.1f} s{fitted.note}{'' if display is not None else f', worker {os.getpid()}'})"]
+
+
+def score_pair(task: ScoreTask, data: tuple[pd.DataFrame | None, pd.DataFrame] | None = None) -> tuple[pd.DataFrame, Pair, list[str]]:
+    """Score and store one trained pair (in this process or a worker): its stored model (checked against the fit's
+    checksum) on the test frames, calibrated on the validation frames; returns its results rows, its timing and the
+    lines it logged. The pair's record is written last: the pair counts as finished once it is there."""
+    pair = task.pair
+    _register(pair.cand.estimator, pair.origin)
+    val, test = data if data is not None else _frames(pair.dataset, pair.split, ("val", "test"))
+    files = _pair_files(pair)
+    if sha256_file(files["model"]) != task.fitted.model_sha256:
+        raise RuntimeError(f"{pair.tag}: {files['model']} changed between its training and its scoring")
+    est = estimators.Estimator.load(files["model"])
+    truth = test[list(TARGETS)].to_numpy(float)
+    window = slice(*task.window)
     t0 = time.perf_counter()
     pred = est.predict(test)
     predict_s = time.perf_counter() - t0
-    names = metrics.metric_names(task.cand.estimator, pred.std is not None)
-    keys = {"estimator": task.cand.label, "scenario": task.scenario.name, "split": task.config.split, "seed": task.seed}
+    names = metrics.metric_names(pair.cand.estimator, pred.std is not None)
+    keys = {"estimator": pair.cand.label, "scenario": pair.scenario.name, "split": pair.config.split, "seed": pair.seed}
     table = res.frame(metrics.score(truth, pred.mean, pred.std, test[VEHICLE_KEY].to_numpy(), names, **keys)
                       + _calibrated_rows(est, val, test, pred, files["uncertainty"], keys))
-    est.save(files["model"])
     res.write_parquet(table, files["rows"])
     arrays = {"window_mean": pred.mean[window], "errors": (pred.mean - truth)[:: max(1, -(-len(truth) // MAX_STORED_ERRORS))].astype(np.float32)}
-    names, by_manoeuvre, samples = metrics.grouped_rmse(truth, pred.mean, test["scenario"].to_numpy())
+    manoeuvres, by_manoeuvre, samples = metrics.grouped_rmse(truth, pred.mean, test["scenario"].to_numpy())
     binned = metrics.binned_errors(truth, pred.mean, np.abs(test[report.AY_COLUMN].to_numpy(float)), np.array(task.ay_edges))
-    arrays.update(manoeuvres=np.array(names), manoeuvre_rmse=by_manoeuvre, manoeuvre_samples=samples,
+    arrays.update(manoeuvres=np.array(manoeuvres), manoeuvre_rmse=by_manoeuvre, manoeuvre_samples=samples,
                   ay_rmse=binned["rmse"], ay_mae=binned["mae"], ay_samples=binned["count"])
     if pred.std is not None:
         arrays["window_std"] = pred.std[window]
     arrays.update(_run_sums(test, truth, pred.mean))
     fileio.atomic_write(files["arrays"], lambda tmp: np.savez(tmp, **arrays))
-    res.write_predictions(files["predictions"], task.cand.label, task.seed, test[list(res.PREDICTION_KEYS[2:])], CORNERS,
+    res.write_predictions(files["predictions"], pair.cand.label, pair.seed, test[list(res.PREDICTION_KEYS[2:])], CORNERS,
                           truth, pred.mean, pred.std)
     rmse = float(table[(table.metric == "rmse") & (table.vehicle == res.ALL) & (table.wheel == res.ALL)].value.iloc[0])
     sha = {name: sha256_file(files[name]) for name in ("rows", "model", "arrays", "predictions", "uncertainty")}
-    res.write_json({"label": task.cand.label, "estimator": task.cand.estimator, "seed": task.seed, "fingerprint": task.fingerprint,
-                    "config": task.est_config, "fit_s": fit_s, "predict_s": predict_s, "test_samples": len(test), "rmse_N": rmse,
-                    "fit_record": _fit_record(est), "files_sha256": sha}, files["record"])  # last: the pair counts as finished once its record is there
-    lines.append(f"{task.tag}: RMSE {rmse:.3f} N (fit {fit_s:.1f} s{_stop_note(est)}{'' if display is not None else f', worker {os.getpid()}'})")
-    if display is not None:
-        for line in lines:
-            display.log(line)
-    return table, Pair(task.cand.label, task.seed, False, fit_s, predict_s, len(test)), lines
+    res.write_json({"label": pair.cand.label, "estimator": pair.cand.estimator, "seed": pair.seed, "fingerprint": pair.fingerprint,
+                    "config": pair.est_config, "fit_s": task.fitted.fit_s, "predict_s": predict_s, "test_samples": len(test), "rmse_N": rmse,
+                    "fit_record": task.fitted.fit_record, "files_sha256": sha}, files["record"])
+    lines = [f"{pair.tag}: RMSE {rmse:.3f} N (fit {task.fitted.fit_s:.1f} s{task.fitted.note})"]
+    return table, Pair(pair.cand.label, pair.seed, False, task.fitted.fit_s, predict_s, len(test)), lines
 
 
 def _run_sums(test: pd.DataFrame, truth: np.ndarray, mean: np.ndarray) -> dict[str, np.ndarray]:
@@ -525,50 +632,81 @@ def _worker_init() -> None:
     torch.set_num_threads(1)
 
 
-def _worker_pair(task: PairTask) -> tuple[pd.DataFrame, Pair, list[str]]:
-    _worker_init()
-    return run_pair(task)
+def _parallel(config: RunConfig) -> bool:
+    """Whether the searches and pairs go to workers: Ray, or more than one local process (:func:`training_workers`)."""
+    return config.executor == "ray" or training_workers(config) > 1
 
 
-def _train_pairs(tasks: list[PairTask], config: RunConfig, display: Display,
-                 data: tuple[pd.DataFrame, pd.DataFrame | None, pd.DataFrame]) -> Iterator[tuple[PairTask, tuple[pd.DataFrame, Pair]]]:
-    """Every task's (results rows, timing), in the order they finish; the first failure cancels the rest and is raised."""
+def training_workers(config: RunConfig) -> int:
+    """Local processes for the searches and pairs: ``workers``, else the preset's, else one per core."""
+    return config.workers or config.preset.workers or os.cpu_count() or 1
+
+
+T = TypeVar("T")
+
+
+def _parallel_map(fn: Callable[[T], Any], tasks: list[T], config: RunConfig, display: Display, what: str) -> Iterator[tuple[T, Any]]:
+    """``(task, fn(task))`` on the workers (local processes, or Ray tasks), the costliest tasks started first, in the
+    order they finish; the first failure cancels the rest and is raised."""
     if not tasks:
         return
-    workers = config.workers or (None if config.executor == "ray" else 1)
-    if config.executor == "process" and workers == 1:
-        for task in tasks:
-            table, pair, _ = run_pair(task, data, display)
-            yield task, (table, pair)
-        return
-    display.log(f"[{tasks[0].scenario.name}] training {len(tasks)} pairs on "
-                + (f"{min(workers, len(tasks))} local processes" if config.executor == "process" else
+    order = sorted(range(len(tasks)), key=lambda i: (-getattr(tasks[i], "cost", 1.0), i))
+    queued = [tasks[i] for i in order]
+    workers = config.workers or (None if config.executor == "ray" else training_workers(config))
+    display.log(f"[{config.scenarios[0].name if len(config.scenarios) == 1 else 'bench'}] {what} on "
+                + (f"{min(workers or 1, len(tasks))} local processes" if config.executor == "process" else
                    f"Ray ({config.ray_address or 'local'}{'' if workers is None else f', {workers} at a time'})"))
-    runner = _ray_pairs(tasks, workers) if config.executor == "ray" else _process_pairs(tasks, workers)
+    if config.executor == "ray":
+        import ray
+
+        runner = ray_map(ray, fn, queued, workers)
+    else:
+        position = {id(task): i for i, task in enumerate(queued)}
+        runner = process_map(fn, queued, workers or 1, order=lambda task: position[id(task)], initializer=_worker_init)
     try:
         for task, outcome in runner:
             if isinstance(outcome, BaseException):
                 raise outcome
-            table, pair, lines = outcome
-            for line in lines:
-                display.log(line)
-            yield task, (table, pair)
+            yield task, outcome
     finally:
         runner.close()
 
 
-def _process_pairs(tasks: list[PairTask], workers: int) -> Iterator[tuple[PairTask, Any]]:
-    """The pairs on a local process pool (:func:`datagen.generate.process_map`), in task order when several finish together."""
-    position = {id(task): i for i, task in enumerate(tasks)}
-    yield from process_map(run_pair, tasks, workers, order=lambda task: position[id(task)], initializer=_worker_init)
+def _fit_job(task: PairTask) -> tuple[Fitted, list[str]]:
+    _worker_init()
+    return fit_pair(task)
 
 
-def _ray_pairs(tasks: list[PairTask], workers: int | None) -> Iterator[tuple[PairTask, Any]]:
-    """The same pair function as Ray tasks (one CPU each; at most ``workers`` at a time when given), on the Ray
-    that :func:`_ray_session` started or joined."""
-    import ray
+def _score_job(task: ScoreTask) -> tuple[pd.DataFrame, Pair, list[str]]:
+    _worker_init()
+    return score_pair(task)
 
-    yield from ray_map(ray, _worker_pair, tasks, workers)
+
+def _fit_pairs(tasks: list[PairTask], config: RunConfig, display: Display,
+               data: tuple[pd.DataFrame | None, pd.DataFrame | None]) -> Iterator[tuple[tuple[str, int], Fitted]]:
+    """Train every pair (here one after another, or on the workers); ``((label, seed), Fitted)`` as they finish."""
+    if not _parallel(config):
+        for task in tasks:
+            fitted, lines = fit_pair(task, data, display)  # type: ignore[arg-type]
+            for line in lines:
+                display.log(line)
+            yield (task.cand.label, task.seed), fitted
+        return
+    for task, (fitted, lines) in _parallel_map(_fit_job, tasks, config, display, f"training {len(tasks)} pairs"):
+        for line in lines:
+            display.log(line)
+        yield (task.cand.label, task.seed), fitted
+
+
+def _score_pairs(tasks: list[ScoreTask], config: RunConfig, display: Display,
+                 data: tuple[pd.DataFrame | None, pd.DataFrame]) -> Iterator[tuple[ScoreTask, tuple[pd.DataFrame, Pair]]]:
+    """Score every trained pair on the test split (here, or on the workers); ``(task, (rows, timing))`` as they finish."""
+    runner = (((task, score_pair(task, data)) for task in tasks) if not _parallel(config) else
+              _parallel_map(_score_job, tasks, config, display, f"scoring {len(tasks)} pairs"))
+    for task, (table, pair, lines) in runner:
+        for line in lines:
+            display.log(line)
+        yield task, (table, pair)
 
 
 @contextmanager
@@ -611,6 +749,12 @@ def _reuse(record_path: Path, fingerprint: str, files: dict[str, Path], tag: str
         return None
     display.log(f"{tag}: reused (finished earlier)")
     return record, rows
+
+
+def _rows(dataset: Dataset, run_ids: Sequence[str]) -> int | None:
+    """Samples in the runs, from the manifest (None where it does not say)."""
+    rows = dataset.runs.set_index("run_id").loc[list(run_ids), "rows"] if "rows" in dataset.runs.columns else None
+    return None if rows is None or rows.isna().any() else int(rows.sum())
 
 
 def _spun_runs(dataset: Dataset) -> list[str]:

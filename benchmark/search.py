@@ -9,8 +9,8 @@ frames with early stopping on the validation frames under the trial budget (the 
 ``search_budget``, fewer epochs than the final fits) and scores the validation RMSE (N, all wheels),
 the objective. The best trial's parameters are then the configuration of every training seed.
 
-:func:`select` receives the training and validation frames only: the test split is read after the
-selection (:func:`benchmark.run.run_scenario`). Each candidate's search is stored as JSON under
+:func:`select` runs on the training and validation frames only (here, or on workers that read those runs
+themselves): the test split is read after the selection and every fit (:func:`benchmark.run.run_scenario`). Each candidate's search is stored as JSON under
 ``search/<label>.json`` with a fingerprint of everything it depends on (dataset content, split,
 estimator, base config, space, trials, budget) and reused by a rerun with the same fingerprint.
 """
@@ -23,7 +23,7 @@ import inspect
 import json
 import math
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -158,15 +158,21 @@ def fingerprint(task: SearchTask, data: Mapping[str, Any]) -> str:
     return hashlib.sha256(json.dumps(blob, sort_keys=True, default=str).encode()).hexdigest()
 
 
-def select(tasks: list[SearchTask], train: pd.DataFrame, val: pd.DataFrame | None, folder: Path, data: Mapping[str, Any],
-           force: bool, log: Callable[[str], None] = print) -> dict[str, dict[str, Any]]:
-    """Every task's search record by label: reused from ``folder`` when its fingerprint matches (unless ``force``), else run
-    and written there. Without validation frames nothing is searched: each record says so and ``chosen`` is None."""
+Searches = Callable[[list[SearchTask]], Iterable[tuple[SearchTask, dict[str, Any]]]]
+
+
+def select(tasks: list[SearchTask], has_val: bool, folder: Path, data: Mapping[str, Any], force: bool, searches: Searches,
+           log: Callable[[str], None] = print) -> dict[str, dict[str, Any]]:
+    """Every task's search record by label: reused from ``folder`` when its fingerprint matches (unless ``force``), else
+    run by ``searches`` (the tasks to run in, ``(task, search record)`` out in any order: :func:`search` one after
+    another, or on workers) and written there. Without validation runs (``has_val`` False) nothing is searched: each
+    record says so and ``chosen`` is None."""
     out: dict[str, dict[str, Any]] = {}
+    pending: dict[str, tuple[SearchTask, str, Path]] = {}
     for task in tasks:
         if task.trials < 1:
             continue
-        if val is None or not len(val):
+        if not has_val:
             out[task.label] = {"label": task.label, "estimator": task.estimator, "trials": 0, "chosen": None,
                                "skipped": "no validation runs in the split: the configs' defaults are used"}
             continue
@@ -175,16 +181,23 @@ def select(tasks: list[SearchTask], train: pd.DataFrame, val: pd.DataFrame | Non
         record = _stored(path, key) if not force else None
         if record is not None:
             log(f"{task.label}: search kept from {path.name} (finished earlier)")
+            out[task.label] = record
         else:
             log(f"{task.label}: searching {task.trials} configurations on validation")
-            record = {**search(task, train, val, log), "fingerprint": key}
-            res.write_json(record, path)
+            pending[task.label] = (task, key, path)
+    for task, record in searches([task for task, _, _ in pending.values()]):
+        _, key, path = pending[task.label]
+        out[task.label] = {**record, "fingerprint": key}
+        res.write_json(out[task.label], path)
+    for task in tasks:
+        record = out.get(task.label)
+        if record is None or record.get("skipped"):
+            continue
         if record["chosen"] is None:
             log(f"{task.label}: every trial failed; the config's defaults are used")
         else:
             log(f"{task.label}: chosen {_short(record['chosen'])} (validation RMSE {record['val_rmse_N']:.3f} N)")
-        out[task.label] = record
-    return out
+    return {task.label: out[task.label] for task in tasks if task.label in out}
 
 
 def chosen_config(record: Mapping[str, Any] | None) -> dict[str, Any]:
