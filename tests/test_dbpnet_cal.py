@@ -1,18 +1,24 @@
-"""DBPnet-Cal: the aleatoric head's likelihood, the exact mixture moments, and a fitted model's calibrated std."""
+"""DBPnet-Cal: the aleatoric head's likelihoods (Gaussian, beta-NLL, Student-t), the exact mixture moments, the
+validation split between early stopping and calibration, and a fitted model's calibrated std."""
 
 from __future__ import annotations
 
 import math
 
 import numpy as np
+import pandas as pd
 import pytest
 import torch
+from scipy import stats
+from torch import nn
 from torch.nn import functional as F
 
 from benchmark import metrics
-from datagen.schema import TARGETS
+from datagen.schema import RUN_KEY, TARGETS, VEHICLE_KEY
+from estimators.base import Estimator
+from estimators.calibration import GaussianPredictive
 from estimators.dbpnet import DBPnet
-from estimators.dbpnet_cal import DBPnetCal, heteroscedastic_nll, moment_points, split_heads
+from estimators.dbpnet_cal import DBPnetCal, heteroscedastic_nll, moment_points, split_heads, split_validation_runs, student_t_nll, variance_factor
 from estimators.variational import sample_var
 
 
@@ -71,3 +77,117 @@ def test_aleatoric_head_widens_dbpnets_epistemic_intervals(fit_simulated, simula
     assert cov["cal"] == pytest.approx(0.90, abs=0.06), cov
     np.testing.assert_allclose(cal.predict(val).mean, raw.predict(val).mean)  # calibration leaves the mean alone
     assert math.isfinite(float(cal.calibrator_.factor.mean()))
+
+
+def test_student_t_nll_is_the_t_density_and_its_moment_points_carry_the_t_variance():
+    gen = torch.Generator().manual_seed(2)
+    out = torch.randn((3, 7, 8), generator=gen, dtype=torch.float64)
+    y = torch.randn((7, 4), generator=gen, dtype=torch.float64)
+    mu, log_var = split_heads(out, -9.0)
+    ref = -stats.t.logpdf(y.numpy(), 5.0, mu.numpy(), np.exp(0.5 * log_var.numpy())).sum(axis=-1).mean(axis=0)
+    np.testing.assert_allclose(student_t_nll(mu, log_var, y, 5.0).numpy(), ref, rtol=1e-10)
+    assert variance_factor("student-t", 5.0) == pytest.approx(5.0 / 3.0) and variance_factor("gaussian", 5.0) == 1.0
+    points = moment_points(out, -9.0, variance_factor("student-t", 5.0))
+    mixture_var = (mu - mu.mean(dim=0)).square().mean(dim=0) + 5.0 / 3.0 * log_var.exp().mean(dim=0)
+    torch.testing.assert_close(sample_var(points), mixture_var)
+
+
+def test_nu_must_exceed_two_so_the_t_variance_exists():
+    with pytest.raises(ValueError, match="nu must exceed 2"):
+        DBPnetCal(likelihood="student-t", nu=2.0)
+
+
+def _heavy_tailed(n: int, seed: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """Features [x, |x|] and four targets y = 2x + (0.1 + 0.4|x|) t_3 (heteroscedastic, heavy-tailed noise)."""
+    gen = torch.Generator().manual_seed(seed)
+    x = 2.0 * torch.rand((n, 1), generator=gen, dtype=torch.float64) - 1.0
+    chi2 = torch.randn((n, 4, 3), generator=gen, dtype=torch.float64).square().sum(dim=-1)
+    t3 = torch.randn((n, 4), generator=gen, dtype=torch.float64) / torch.sqrt(chi2 / 3.0)
+    return torch.cat([x, x.abs()], dim=1), 2.0 * x + (0.1 + 0.4 * x.abs()) * t3
+
+
+def _fit_head(likelihood: str, x: torch.Tensor, y: torch.Tensor) -> nn.Module:
+    """A linear aleatoric head (location and log scale per target) fitted by Adam on the likelihood's NLL."""
+    torch.manual_seed(0)
+    net = nn.Linear(2, 8).double()
+    optimiser = torch.optim.Adam(net.parameters(), lr=0.05)
+    for _ in range(100):
+        mu, log_var = split_heads(net(x).unsqueeze(0), -9.0)
+        nll = student_t_nll(mu, log_var, y, 5.0) if likelihood == "student-t" else heteroscedastic_nll(mu, log_var, y, 0.0)
+        optimiser.zero_grad()
+        nll.mean().backward()
+        optimiser.step()
+    return net
+
+
+def test_student_t_head_scores_and_calibrates_better_than_the_gaussian_on_heavy_tailed_noise(one_torch_thread):
+    """On t_3 noise the t head's own predictive density has a much better held-out log score, and the Gaussian
+    intervals of its std (what the benchmark reads) are closer to nominal over all levels (ECE): the Gaussian head
+    inflates its variance to fit the tails, so its central intervals over-cover."""
+    x, y = _heavy_tailed(1500, 0)
+    x_test, y_test = _heavy_tailed(5000, 1)
+    scores = {}
+    for likelihood in ("gaussian", "student-t"):
+        head = _fit_head(likelihood, x, y)
+        with torch.no_grad():
+            out = head(x_test).unsqueeze(0)
+            mu, log_var = split_heads(out, -9.0)
+            if likelihood == "student-t":
+                log_score = float(student_t_nll(mu, log_var, y_test, 5.0).mean()) / 4
+            else:
+                log_score = float(heteroscedastic_nll(mu, log_var, y_test, 0.0).mean()) / 4 + 0.5 * math.log(2.0 * math.pi)
+            points = moment_points(out, -9.0, variance_factor(likelihood, 5.0))
+            mean, std = points.mean(dim=0).numpy(), sample_var(points).sqrt().numpy()
+        scores[likelihood] = (log_score, metrics.ece(y_test.numpy(), GaussianPredictive(mean, std)), metrics.rmse(y_test.numpy(), mean))
+    (g_log, g_ece, g_rmse), (t_log, t_ece, t_rmse) = scores["gaussian"], scores["student-t"]
+    assert t_log < g_log - 0.1, scores
+    assert t_ece < g_ece, scores
+    assert t_rmse <= g_rmse * 1.01, scores
+
+
+def test_validation_runs_are_dealt_half_and_half_per_vehicle_and_scenario_from_the_seed():
+    runs = [(f"{s}/{v}/{k}", v, s) for v in ("a", "b", "c") for s in ("lane", "brake") for k in range(3)]
+    val = pd.DataFrame([{RUN_KEY: r, VEHICLE_KEY: v, "scenario": s} for r, v, s in runs for _ in range(2)])
+    split = split_validation_runs(val, 0)
+    assert set(split.early_stopping).isdisjoint(split.calibration) and not split.shared
+    assert set(split.early_stopping) | set(split.calibration) == {r for r, _, _ in runs}
+    assert len(split.early_stopping) == len(split.calibration) == 9  # odd strata alternate which side gets the extra run
+    for v in ("a", "b", "c"):
+        for s in ("lane", "brake"):
+            stratum = {r for r, rv, rs in runs if (rv, rs) == (v, s)}
+            assert stratum & set(split.early_stopping) and stratum & set(split.calibration)
+    assert split_validation_runs(val.sample(frac=1.0, random_state=1), 0) == split  # row order does not matter
+    assert any(split_validation_runs(val, seed) != split for seed in range(1, 5))
+    one = split_validation_runs(val[val[RUN_KEY] == runs[0][0]], 0)
+    assert one.shared and one.calibration == (runs[0][0],)
+
+
+def _with_offset(frames: pd.DataFrame, runs: tuple[str, ...], offset_N: np.ndarray) -> pd.DataFrame:
+    """A copy of ``frames`` whose targets in ``runs`` are moved by ``offset_N`` (one value per row)."""
+    out = frames.copy()
+    rows = out[RUN_KEY].astype(str).isin(runs).to_numpy()
+    out.loc[rows, list(TARGETS)] = out.loc[rows, list(TARGETS)].to_numpy() + offset_N[rows, None]
+    return out
+
+
+FAST_CAL = {"max_epochs": 1, "hidden": (16, 16), "dpc_hidden": 16, "dpc_dim": 8, "predict_samples": 8, "val_samples": 2}
+
+
+def test_the_scale_is_fitted_on_the_held_out_runs_and_early_stopping_sees_only_its_own(fit_simulated, small_frames, tmp_path):
+    """Moving the truths of the early-stopping runs changes the validation curve but not the scale; moving those of
+    the calibration runs changes the scale but not the curve (one epoch, so the kept weights are the same)."""
+    train, val = small_frames
+    base = fit_simulated(DBPnetCal, train, val, **FAST_CAL)
+    split = base.val_split_
+    assert split is not None and not split.shared and set(split.early_stopping).isdisjoint(split.calibration)
+    assert base.calibrator_.runs == len(split.calibration)
+    offset = np.random.default_rng(0).normal(0.0, 3000.0, len(val))
+    stop_moved = fit_simulated(DBPnetCal, train, _with_offset(val, split.early_stopping, offset), **FAST_CAL)
+    cal_moved = fit_simulated(DBPnetCal, train, _with_offset(val, split.calibration, offset), **FAST_CAL)
+    assert stop_moved.val_split_ == cal_moved.val_split_ == split
+    np.testing.assert_array_equal(stop_moved.calibrator_.factor, base.calibrator_.factor)
+    assert stop_moved.fit_record_.val_rmse_N != base.fit_record_.val_rmse_N
+    assert np.all(cal_moved.calibrator_.factor > 1.5 * base.calibrator_.factor)
+    assert cal_moved.fit_record_.val_rmse_N == base.fit_record_.val_rmse_N
+    loaded = Estimator.load(base.save(tmp_path / "model.pt"))
+    assert loaded.val_split_ == split
