@@ -39,7 +39,8 @@ Validation, split by runs (:func:`split_validation_runs`): the validation runs a
 DBPnet's early stopping and half to the calibration, so the scale is fitted on runs the model was
 never selected on. With one validation run both use it (``val_split_.shared``). ``val_split_``
 records which runs did what; the split does not depend on ``calibrate``, so ``calibrate=False``
-trains the identical network.
+trains the identical network. (The benchmark's hyperparameter search, :mod:`benchmark.search`, and its
+conformal step still read every validation run.)
 
 Calibration (``calibrate``): variance scaling on the calibration runs (:class:`estimators.calibration.Calibrator`,
 one factor per wheel, runs weighted equally), fitted after training; ``predict`` and ``online()``
