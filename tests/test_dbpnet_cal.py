@@ -3,6 +3,7 @@ validation split between early stopping and calibration, and a fitted model's ca
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -191,3 +192,20 @@ def test_the_scale_is_fitted_on_the_held_out_runs_and_early_stopping_sees_only_i
     assert cal_moved.fit_record_.val_rmse_N == base.fit_record_.val_rmse_N
     loaded = Estimator.load(base.save(tmp_path / "model.pt"))
     assert loaded.val_split_ == split
+
+
+def test_a_fitted_student_t_head_serves_the_t_variance_batch_and_online(fit_simulated, small_frames):
+    """Point weights (S = 1) and no scaling: std = sqrt(nu / (nu - 2)) s, so the same network read with another nu
+    has the same mean and its std in the ratio of the t factors; ``online()`` serves that std too."""
+    train, val = small_frames
+    est = fit_simulated(DBPnetCal, train, val, likelihood="student-t", bayesian=False, calibrate=False, **FAST_CAL)
+    other = DBPnetCal(dataclasses.replace(est.config, nu=3.0))
+    other._restore(est._state())
+    frames = val.groupby(RUN_KEY, sort=False).head(5)
+    pred, pred3 = est.predict(frames), other.predict(frames)
+    assert np.isfinite(pred.mean).all() and np.all(pred.std > 0)
+    np.testing.assert_allclose(pred3.mean, pred.mean)
+    np.testing.assert_allclose(pred3.std / pred.std, math.sqrt(3.0 / (5.0 / 3.0)), rtol=1e-5)
+    server = other.online()
+    online_std = np.stack([server.update(row)[1] for row in frames.to_dict("records")])
+    np.testing.assert_allclose(online_std, pred3.std, rtol=1e-5, atol=1e-6)
