@@ -49,16 +49,19 @@ class DataSpec:
 class Budget:
     """Training budget, passed to every estimator whose config has the field.
 
-    The budget is ``max_epochs`` (with early stopping on validation: most fits stop before it);
-    ``max_minutes`` is only a wall-clock safety net per fit, generous enough that it never binds on a
-    2-core machine: a fit it stops is recorded as ``time_cap`` and the report warns about it.
+    The budget is ``max_epochs`` (with early stopping on validation after ``patience`` epochs without a better
+    validation RMSE, the same for every learned estimator: most fits stop before the budget); ``max_minutes`` is
+    only a wall-clock safety net per fit, generous enough that it never binds on a 2-core machine: a fit it stops
+    is recorded as ``time_cap`` and the report warns about it. None leaves a field at each config's default.
     """
 
     max_epochs: int | None
     max_minutes: float | None
+    patience: int | None = None
 
     def fields(self) -> dict[str, Any]:
-        return {k: v for k, v in (("max_epochs", self.max_epochs), ("max_minutes", self.max_minutes)) if v is not None}
+        return {k: v for k, v in (("max_epochs", self.max_epochs), ("max_minutes", self.max_minutes), ("patience", self.patience))
+                if v is not None}
 
 
 @dataclass(frozen=True)
@@ -104,15 +107,15 @@ PRESETS: dict[str, Preset] = {p.name: p for p in (
            budget=Budget(max_epochs=1, max_minutes=2.0), split=SplitConfig(seed=0, test_fraction=0.34, val_fraction=0.34),
            workers=1, search_trials=2),
     Preset("default", "the README quick start: one group, four vehicles, 9 runs per (vehicle, scenario) at each manoeuvre's own length "
-           "split 3/3/3, epoch budgets with early stopping, 6 search trials per learned estimator",
+           "split 3/3/3, epoch budgets with early stopping (patience 8 for every learned estimator), 6 search trials per learned estimator",
            vehicles=("city_car", "compact", "midsize_sedan", "sports_coupe"), fs_vehicles=("fs_car",), data_seeds=9,
-           duration_s=None, seeds=3, budget=Budget(max_epochs=60, max_minutes=10.0),
+           duration_s=None, seeds=3, budget=Budget(max_epochs=60, max_minutes=10.0, patience=8),
            split=SplitConfig(seed=0, test_fraction=1 / 3, val_fraction=1 / 3),
-           search_trials=6, search_budget=Budget(max_epochs=8, max_minutes=10.0)),
+           search_trials=6, search_budget=Budget(max_epochs=8, max_minutes=10.0, patience=8)),
     Preset("paper", "the paper's protocol: every vehicle, 5 training seeds, full budgets",
            vehicles=None, fs_vehicles=("fs_car",), data_seeds=10, duration_s=None, seeds=5,
-           budget=Budget(max_epochs=200, max_minutes=30.0), split=SplitConfig(seed=0, test_fraction=0.2, val_fraction=0.1),
-           search_trials=20, search_budget=Budget(max_epochs=50, max_minutes=10.0)),
+           budget=Budget(max_epochs=200, max_minutes=30.0, patience=12), split=SplitConfig(seed=0, test_fraction=0.2, val_fraction=0.1),
+           search_trials=20, search_budget=Budget(max_epochs=50, max_minutes=10.0, patience=12)),
 )}
 
 TITLES = {"static": "Static load", "sllm": "SLLM", "ekf": "EKF", "lstm": "LSTM", "bpinn": "B-PINN",

@@ -226,6 +226,7 @@ def run_scenario(config: RunConfig, scenario: BenchScenario, layout: res.Layout,
     parallel = _parallel(config)
     train, val = (None, None) if parallel else (dataset.frames(split.train), dataset.frames(split.val) if split.val else None)
     base = {"dataset": dataset.content_hash, "scenario": scenario.name, "split": _sha256(split.to_dict()), "pair_format": PAIR_FORMAT}
+    phase_s = {"dataset": time.perf_counter() - started}
     candidates, not_applicable, chosen = select_configs(config, layout, (dataset, parts_of_split, train, val), base,
                                                         lambda line: display.log(f"[{scenario.name}] {line}"), display)
     done: dict[tuple[str, int], tuple[pd.DataFrame, Pair]] = {}
@@ -238,7 +239,9 @@ def run_scenario(config: RunConfig, scenario: BenchScenario, layout: res.Layout,
                 done[cand.label, seed] = reused
             else:
                 tasks.append(task)
+    phase_s["selection"] = time.perf_counter() - started - sum(phase_s.values())
     fitted = dict(_fit_pairs(tasks, config, display, (train, val)))
+    phase_s["fits"] = time.perf_counter() - started - sum(phase_s.values())
     test = dataset.frames(split.test)  # after the selection and every fit: no choice and no model has seen a test frame
     display.log(f"[{scenario.name}] split '{split.kind}': {len(split.train)} train, {len(split.val)} val, {len(split.test)} test runs "
                 f"({_rows(dataset, split.train)} / {_rows(dataset, split.val)} / {len(test)} samples)")
@@ -257,6 +260,7 @@ def run_scenario(config: RunConfig, scenario: BenchScenario, layout: res.Layout,
         val = dataset.frames(split.val)
     for task, outcome in _score_pairs(scoring, config, display, (val, test)):
         done[task.pair.cand.label, task.pair.seed] = outcome
+    phase_s["scoring"] = time.perf_counter() - started - sum(phase_s.values())
     frames = [done[c.label, seed][0] for c in candidates for seed in config.seeds]  # the serial order, whoever trained
     pairs = [done[c.label, seed][1] for c in candidates for seed in config.seeds]
     if config.ensemble and val is None and split.val:
@@ -279,7 +283,8 @@ def run_scenario(config: RunConfig, scenario: BenchScenario, layout: res.Layout,
                                 "train_samples": _rows(dataset, split.train), "test_samples": len(test)},
                "spun_runs": {"count": len(spun), "kept": config.preset.keep_spun, "run_ids": spun,
                              **{part: sum(r in spun for r in split.part(part)) for part in ("train", "val", "test")}},
-               "timing": {"dataset_s": dataset_s, "pairs": [dataclasses.asdict(p) for p in pairs],
+               "timing": {"dataset_s": dataset_s, "phases_s": phase_s, "workers_used": training_workers(config) if _parallel(config) else 1,
+                          "pairs": [dataclasses.asdict(p) for p in pairs],
                           "total_s": time.perf_counter() - started, "load_average_start": load_average,
                           "executor": config.executor, "workers": config.workers, "ray_address": config.ray_address},
                "inputs": config.inputs, "not_applicable": not_applicable, "search": hp.summary(chosen),

@@ -14,6 +14,7 @@ import pytest
 import estimators
 from benchmark import presets
 from benchmark import results as res
+from benchmark import run as run_module
 from benchmark import search as hp
 from benchmark.data import Dataset
 from benchmark.presets import PRESETS, Budget
@@ -61,34 +62,38 @@ def test_search_picks_the_better_of_two_configs(small_frames, monkeypatch, rmse)
 
 @pytest.mark.slow
 def test_selection_never_reads_a_test_frame(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, recording_display):
-    """A spy on the data loader and on the search: until every search has finished no test run is read, the search sees
-    train and validation runs only; the test runs are read after it. The chosen config is in the summary and is the
-    trained pair's; a rerun reuses the search."""
+    """A spy on the data loader, the search and the fits: until every search and every fit has finished no test run
+    is read, the search sees train and validation runs only; the test runs are read after the last fit. The chosen
+    config is in the summary and is the trained pair's; a rerun reuses the search."""
     events: list[tuple[str, Any]] = []
-    frames = Dataset.frames
-    select = hp.select
+    frames, search, fit = Dataset.frames, hp.search, run_module.fit_pair
 
     def spy_frames(self: Dataset, run_ids):
         events.append(("read", set(run_ids)))
         return frames(self, run_ids)
 
-    def spy_select(tasks, train: pd.DataFrame, val: pd.DataFrame | None, *args, **kwargs):
+    def spy_search(task, train: pd.DataFrame, val: pd.DataFrame, *args, **kwargs):
         events.append(("search", set(train["run_id"]) | set(val["run_id"])))
-        out = select(tasks, train, val, *args, **kwargs)
-        events.append(("searched", None))
+        return search(task, train, val, *args, **kwargs)
+
+    def spy_fit(task, data, *args, **kwargs):
+        events.append(("fit", set(data[0]["run_id"]) | set(data[1]["run_id"])))
+        out = fit(task, data, *args, **kwargs)
+        events.append(("fitted", None))
         return out
 
     monkeypatch.setattr(Dataset, "frames", spy_frames)
-    monkeypatch.setattr(hp, "select", spy_select)
+    monkeypatch.setattr(hp, "search", spy_search)
+    monkeypatch.setattr(run_module, "fit_pair", spy_fit)
     preset = dataclasses.replace(PRESETS["smoke"], vehicles=("compact",), duration_s=3.0, search_trials=2,
                                  budget=Budget(max_epochs=1, max_minutes=None), search_budget=Budget(max_epochs=1, max_minutes=None))
     config = RunConfig("run", presets.scenarios("emergency"), preset, presets.candidates(["static", "pinn"]), (0,), "runs",
                        tmp_path / "out", tmp_path / "data")
     run(config, recording_display())
     test_runs = set(json.loads((tmp_path / "out" / "splits.json").read_text())["test"])
-    end = events.index(("searched", None))
-    assert all(not (ids & test_runs) for _, ids in events[:end]), "a test run was read before the selection ended"
-    assert [ids for kind, ids in events if kind == "search"][0].isdisjoint(test_runs)
+    end = max(i for i, (kind, _) in enumerate(events) if kind == "fitted")
+    assert [kind for kind, _ in events].count("fitted") == 2 and any(kind == "search" for kind, _ in events[:end])
+    assert all(not (ids & test_runs) for kind, ids in events[:end] if ids is not None), "a test run was read before the last fit"
     assert any(kind == "read" and ids == set(sorted(test_runs)) for kind, ids in events[end:])
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())
     chosen = summary["search"]["pinn"]["chosen"]
