@@ -25,7 +25,8 @@ from estimators.features import check_columns
 from estimators.online import RowReader
 from estimators.physics import PhysicsUndefinedError, physics_loads
 from estimators.vehicles import vehicle as named_vehicle
-from suspension_sim.sllm.estimation import CHANNELS, wheel_load
+from suspension_sim.sllm.estimation import CHANNELS
+from suspension_sim.sllm.fast import FastSLLM
 
 
 @dataclass(frozen=True)
@@ -69,25 +70,33 @@ class SLLMEstimator(Estimator):
 
 
 class SLLMOnline:
-    """One row through the numpy estimation-mode SLLM (:func:`suspension_sim.sllm.estimation.wheel_load`):
-    the channels as one-sample views of a float64 buffer; ``predict`` evaluates the same equations in torch."""
+    """One row through the compiled one-sample SLLM (:mod:`suspension_sim.sllm.fast`, the equations of
+    :func:`suspension_sim.sllm.estimation.wheel_load`): the channels read into a float64 buffer, each vehicle's
+    parameters packed once; ``predict`` evaluates the same equations in torch."""
 
     def __init__(self, estimator: SLLMEstimator) -> None:
         self._name = estimator.name
         self._reader = RowReader(estimator.name, estimator._columns(), np.float64)
-        buffer = self._reader.buffer
-        self._channels = {c: buffer[i:i + 1] for i, c in enumerate(CHANNELS)}
+        self._models: dict[str, FastSLLM] = {}
+
+    def loads(self, row: Any) -> np.ndarray:
+        """The SLLM's loads (4,) in N of this row (read and checked); the caller owns the array."""
+        channels = self._reader.read(row)
+        name = str(row[VEHICLE_KEY])
+        model = self._models.get(name)
+        if model is None:
+            try:
+                model = self._models[name] = FastSLLM(named_vehicle(name))
+            except (OSError, ValueError) as exc:
+                raise PhysicsUndefinedError(f"{self._name} online: run {row.get(RUN_KEY)!r}: vehicle {name!r}: {exc}") from None
+        fz = model.wheel_load(channels)
+        if not np.isfinite(fz).all():
+            raise PhysicsUndefinedError(f"{self._name} online: run {row.get(RUN_KEY)!r}: non-finite wheel load "
+                                        "(a linkage that cannot close at these inputs)")
+        return fz
 
     def update(self, row: Any) -> tuple[np.ndarray, None]:
-        self._reader.read(row)
-        name = str(row[VEHICLE_KEY])
-        try:
-            fz = wheel_load(named_vehicle(name), self._channels)[0]
-        except (OSError, ValueError) as exc:
-            raise PhysicsUndefinedError(f"{self._name} online: run {row.get(RUN_KEY)!r}: vehicle {name!r}: {exc}") from None
-        if not np.isfinite(fz).all():
-            raise PhysicsUndefinedError(f"{self._name} online: run {row.get(RUN_KEY)!r}: non-finite wheel load")
-        return fz.astype(np.float64), None
+        return self.loads(row), None
 
     def reset(self, run_id: str | None = None) -> None:
         """Nothing to forget: every estimate reads its own sample only."""

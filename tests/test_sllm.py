@@ -16,7 +16,8 @@ from suspension_sim.mjcf import CORNERS
 from suspension_sim.simulator import T_FZ
 from suspension_sim.sllm import CornerLoads, link_forces, vehicle_model
 from suspension_sim.sllm.equilibrium import cross, unit
-from suspension_sim.sllm.estimation import CHANNELS
+from suspension_sim.sllm.estimation import CHANNELS, wheel_load
+from suspension_sim.sllm.fast import FastSLLM
 from suspension_sim.sllm.torch import link_forces as torch_link_forces
 from suspension_sim.sllm.torch import physics_residual, to_torch
 from suspension_sim.vehicle import vehicle_names
@@ -147,3 +148,17 @@ def test_estimator_reads_clean_twins_and_names_a_missing_column(fs_frames):
     np.testing.assert_allclose(est.predict(clean).mean, SLLMEstimator().fit(fs_frames).predict(fs_frames).mean, rtol=1e-12)
     with pytest.raises(ValueError, match="fl_strut_force_N"):
         SLLMEstimator().fit(fs_frames.drop(columns=["fl_strut_force_N"]))
+
+
+@pytest.mark.parametrize("mount", ["lower_arm", "upright"])
+def test_compiled_one_sample_sllm_matches_the_batch_equations(family, fs_frames, mount):
+    """The online path (numba, one sample) against the numpy wheel load, pushrod corners on either mount and a road car."""
+    fs = family["fs_car"]
+    vehicles = [replace(fs, front=replace(fs.front, pushrod_mount=mount), rear=replace(fs.rear, pushrod_mount=mount)), family["compact"]]
+    channels = {c: fs_frames[c].to_numpy(dtype=float) for c in CHANNELS}
+    rows = fs_frames[list(CHANNELS)].to_numpy(dtype=np.float64)[::7]
+    for vehicle in vehicles:
+        ref = wheel_load(vehicle, channels)[::7]
+        fast = FastSLLM(vehicle)
+        got = np.stack([fast.wheel_load(np.ascontiguousarray(r)) for r in rows])
+        np.testing.assert_allclose(got, ref, rtol=1e-9, atol=1e-6)
