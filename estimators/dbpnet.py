@@ -59,6 +59,7 @@ NS-Dropout (K = S = 1, no KL, ``std`` None); ``dpc=False`` removes the encoder (
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
@@ -66,11 +67,10 @@ import numpy as np
 import torch
 from torch import nn
 
-from datagen.schema import TIME_KEY
 from estimators.base import register
-from estimators.bayes import BayesMLP
+from estimators.bayes import INPLACE_ACTIVATIONS, BayesMLP
 from estimators.features import InputSpec
-from estimators.online import check_finite
+from estimators.online import RowReader, check_finite
 from estimators.training import Batch, PINNConfig, pinn_loss
 from estimators.variational import VariationalEstimator, VIConfig
 
@@ -168,27 +168,71 @@ class DBPnet(VariationalEstimator):
         return self.online()
 
 
+class DrawnNetwork(nn.Module):
+    """A fitted :class:`DBPnetNetwork` with the S weight sets and NS-Dropout factors that ``predict``'s "batch" mode
+    draws for its first chunk (generator seeded ``seed + 1``), drawn once and folded into the weights,
+    ``W'_k = diag(H_{k-1}) W_k``: each row is then S small matmuls batched over the sample axis, no new draws.
+    ``forward`` has the network's signature and ignores ``n_samples``, ``generator`` and ``mode``."""
+
+    def __init__(self, net: DBPnetNetwork, n_samples: int, seed: int) -> None:
+        super().__init__()
+        mlp = net.mlp
+        gen = torch.Generator(device=next(net.parameters()).device).manual_seed(seed)
+        n = n_samples if mlp.stochastic else 1
+        self.mlp, self.dpc, self.activation = mlp, net.dpc, INPLACE_ACTIVATIONS[mlp.activation]  # shared, not copied
+        self.weights: list[tuple[torch.Tensor, torch.Tensor]] = []
+        fold = None
+        with torch.inference_mode():
+            for k, layer in enumerate(mlp.layers):  # the draws of BayesMLP.forward(mode="batch"), in its order
+                w, b = layer.sample(n, gen)
+                self.weights.append((w if fold is None else w * fold, b))
+                if k < len(mlp.layers) - 1 and mlp.dropout is not None:
+                    fold = mlp.dropout.factors((n, w.shape[2], 1), gen, w)
+
+    def forward(self, x: torch.Tensor, x_prev: torch.Tensor, n_samples: int = 1, generator: torch.Generator | None = None,
+                mode: str = "batch") -> torch.Tensor:
+        """(S, B, n_out): the first-chunk draws of ``predict`` applied to ``x`` (inference mode)."""
+        film = self.dpc(x, x_prev) if self.dpc is not None else None
+        h, last = x.unsqueeze(0), len(self.weights) - 1
+        for k, (w, b) in enumerate(self.weights):
+            z = torch.bmm(h.expand(w.shape[0], *h.shape[1:]), w).add_(b)
+            if k == last:
+                return z
+            z = self.activation(z)
+            if film is not None:
+                gamma, beta = film[k]
+                z = z.mul_(gamma).add_(beta)
+            h = z
+        raise AssertionError("unreachable: the output layer returns")
+
+
 class OnlineDBPnet:
     """``update(row) -> (mean, std)`` for one new sample at a time, arrays of shape (4,) in N.
 
     ``row`` is a mapping with the input columns (a dict or a pandas Series; ``run_id`` optional) or
     an array in ``spec.columns`` order (one unnamed run). Each run's last inputs are kept as its
     x_{t-1}; a run's first row uses x_{t-1} = x_t, as in the batch pipeline, so runs may
-    interleave. ``reset(run_id)`` forgets one run, ``reset()`` all. Draws come from one generator
-    seeded by the config, so a replay of the same rows gives the same outputs; the predictive
-    distribution of each row is that of ``predict``. ``std`` is None for ``bayesian=False``.
+    interleave. ``reset(run_id)`` forgets one run, ``reset()`` all. The S weight sets and NS-Dropout
+    factors are the ones ``predict`` draws for its first chunk of rows (:class:`DrawnNetwork`), drawn
+    once: every row gets the numbers ``predict`` gives it when it lies in the first
+    ``PREDICT_CHUNK_ROWS`` rows, and the same predictive distribution otherwise (``predict`` draws
+    anew per chunk). The estimator's own ``_draws`` and ``_std`` post-process the draws, so a
+    subclass's output head (dbpnet-cal's moment points) serves unchanged. ``std`` is None for ``bayesian=False``.
     """
 
     def __init__(self, estimator: DBPnet, spec: InputSpec) -> None:
-        self._est = estimator
         self._columns = spec.columns
         self._run_key = spec.run_key
-        dev = estimator.device()
-        self._mean = torch.as_tensor(estimator.x_scaler_.mean, dtype=torch.float32, device=dev)
-        self._inv_scale = torch.as_tensor(1.0 / estimator.x_scaler_.scale, dtype=torch.float32, device=dev)
+        self._reader = RowReader(estimator.name, spec.columns)
+        self._x_mean = estimator.x_scaler_.mean.astype(np.float32)  # Standardizer.transform on float32 input
+        self._x_scale = estimator.x_scaler_.scale.astype(np.float32)
         self._y_mean = estimator.y_scaler_.mean
         self._y_scale = estimator.y_scaler_.scale
-        self._gen = torch.Generator(device=dev).manual_seed(estimator.config.seed + 2)
+        self._device = estimator.device()
+        estimator.net_.eval()
+        served = copy.copy(estimator)  # shallow: the estimator's own _draws/_std over the drawn network, nothing copied
+        served.net_ = DrawnNetwork(estimator.net_, estimator._predict_samples(), estimator.config.seed + 1)
+        self._est = served
         self._samples = estimator._predict_samples()
         self._prev: dict[object, torch.Tensor] = {}
 
@@ -200,19 +244,19 @@ class OnlineDBPnet:
             self._prev.pop(run_id, None)
 
     def update(self, row: Mapping[str, float] | Sequence[float] | np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
-        check_finite(self._est.name, row, (*self._columns, TIME_KEY))  # before x_{t-1} is replaced; the time where given
         if hasattr(row, "keys"):  # a mapping or a pandas Series
             run = row.get(self._run_key)
-            values = [float(row[c]) for c in self._columns]
+            values = self._reader.read(row)  # checked finite with the time, before x_{t-1} is replaced
         else:
-            run, values = None, row
-        x = torch.as_tensor(np.asarray(values, dtype=np.float32), device=self._mean.device).view(1, -1)
-        x = (x - self._mean) * self._inv_scale
+            check_finite(self._est.name, row, self._columns)
+            run, values = None, np.asarray(row, dtype=np.float32)
+        z = (values - self._x_mean) / self._x_scale
+        x = torch.from_numpy(z).view(1, -1).to(self._device)
         x_prev = self._prev.get(run, x)
-        self._prev[run] = x
         est = self._est
         with torch.inference_mode():
-            out = est._draws(x, x_prev, self._samples, self._gen, "local")
+            out = est._draws(x, x_prev, self._samples, None, "batch")
             mean = out.mean(dim=0)[0].double().cpu().numpy() * self._y_scale + self._y_mean
             std = est._std(out)
+        self._prev[run] = x
         return mean, None if std is None else std[0].double().cpu().numpy() * self._y_scale

@@ -13,6 +13,7 @@ input contract; never set by the benchmark).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
@@ -60,7 +61,7 @@ class SLLMEstimator(Estimator):
 
     def _online(self) -> "SLLMOnline":
         """The hook of :func:`estimators.online.online`: the numpy SLLM on one row, no DataFrame or torch."""
-        return SLLMOnline(self)
+        return SLLMOnline(self.name, self._columns())
 
     def _state(self) -> dict[str, Any]:
         return {"vehicles": list(self.vehicles_)}
@@ -74,9 +75,10 @@ class SLLMOnline:
     :func:`suspension_sim.sllm.estimation.wheel_load`): the channels read into a float64 buffer, each vehicle's
     parameters packed once; ``predict`` evaluates the same equations in torch."""
 
-    def __init__(self, estimator: SLLMEstimator) -> None:
-        self._name = estimator.name
-        self._reader = RowReader(estimator.name, estimator._columns(), np.float64)
+    def __init__(self, who: str, columns: Sequence[str] = CHANNELS) -> None:
+        """``who`` names the serving estimator in errors; ``columns``: the row's columns of :data:`CHANNELS`, in its order."""
+        self._name = who
+        self._reader = RowReader(who, columns, np.float64)
         self._models: dict[str, FastSLLM] = {}
 
     def loads(self, row: Any) -> np.ndarray:

@@ -22,8 +22,9 @@ prediction uses it too).
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import numpy as np
 import pandas as pd
@@ -34,7 +35,9 @@ from torch.nn import functional as F
 from estimators.base import EstimatorConfig, ProgressFn, register
 from estimators.bayes import BayesMLP
 from estimators.features import Inputs, make_inputs
+from estimators.online import RowReader
 from estimators.physics import physics_loads
+from estimators.sllm import SLLMOnline
 from estimators.training import Batch, NetConfig, PhysicsInformedEstimator
 from suspension_sim.sllm.estimation import CHANNELS
 
@@ -97,3 +100,40 @@ class SLLMResidual(PhysicsInformedEstimator):
     def _std(self, out: torch.Tensor) -> torch.Tensor:
         """The learned residual std sigma(x), standardised."""
         return (F.softplus(out[..., 4:]) + self.config.min_std).mean(dim=0)
+
+    def _online(self) -> "SLLMResidualOnline":
+        """The hook of :func:`estimators.online.online`: the compiled one-sample SLLM plus the MLP on one row."""
+        return SLLMResidualOnline(self)
+
+
+class SLLMResidualOnline:
+    """One row: f from the compiled SLLM (:class:`estimators.sllm.SLLMOnline`), [x_t, f] standardised in float32 as
+    ``predict`` does, the MLP in inference mode; ``f + r`` and sigma in N, the numbers ``predict`` gives for that row."""
+
+    def __init__(self, estimator: SLLMResidual) -> None:
+        estimator.net_.eval()
+        self._net = estimator.net_
+        self._std_of = estimator._std
+        self._sllm = SLLMOnline(estimator.name)
+        self._device = estimator.device()
+        self._reader = RowReader(estimator.name, estimator.input_spec().columns)
+        width = len(self._reader.columns)
+        self._x = np.empty(width + 4, dtype=np.float32)
+        self._x_mean = estimator.x_scaler_.mean.astype(np.float32)
+        self._x_scale = estimator.x_scaler_.scale.astype(np.float32)
+        self._y_mean, self._y_scale = estimator.y_scaler_.mean, estimator.y_scaler_.scale
+        self._width = width
+
+    def update(self, row: Mapping[str, Any]) -> tuple[np.ndarray, np.ndarray]:
+        self._x[:self._width] = self._reader.read(row)
+        f = self._sllm.loads(row)
+        self._x[self._width:] = f
+        z = (self._x - self._x_mean) / self._x_scale
+        with torch.inference_mode():
+            out = self._net(torch.from_numpy(z).view(1, -1).to(self._device))
+            mean = out[..., :4].mean(dim=0)[0].double().cpu().numpy()
+            std = self._std_of(out)[0].double().cpu().numpy()
+        return mean * self._y_scale + self._y_mean + f, std * self._y_scale
+
+    def reset(self, run_id: str | None = None) -> None:
+        """Nothing to forget: every estimate reads its own sample only."""

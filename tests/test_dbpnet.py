@@ -140,16 +140,21 @@ def test_online_takes_an_array_row_and_restarts_after_reset(frames, deterministi
     np.testing.assert_allclose(first, alone, rtol=1e-5, atol=1e-3)
 
 
-def test_online_bayesian_update_is_close_to_batch_prediction(frames, fitted):
+def test_online_bayesian_update_gives_predicts_first_chunk_draws(frames, fitted):
+    """Online serves the S weight sets and NS-Dropout factors ``predict`` draws for its first chunk: the same
+    mean and std per row (float32 rounding), not just the same distribution; a second server replays them."""
     _, val = frames
-    rows = val.iloc[:20]
+    rows = val.groupby("run_id", sort=False).head(20)  # two runs, one after the other
     pred = fitted.predict(rows)
+    records = rows.to_dict("records")
+    out = [fitted.online().update(row) for row in records[:1]] + [fitted.online().update(row) for row in records[:1]]
+    np.testing.assert_array_equal(out[0][0], out[1][0])
     online = fitted.online()
-    out = [online.update(row) for _, row in rows.iterrows()]
+    out = [online.update(row) for row in records]
     means, stds = np.array([m for m, _ in out]), np.array([s for _, s in out])
     assert np.all(stds > 0.0)
-    # two independent S-sample estimates of one predictive mean differ by about sqrt(2 / S) std
-    assert np.all(np.abs(means - pred.mean) < 6.0 * np.sqrt(2.0 / fitted.config.predict_samples) * pred.std + 1.0)
+    np.testing.assert_allclose(means, pred.mean, rtol=1e-5, atol=1e-3)
+    np.testing.assert_allclose(stds, pred.std, rtol=1e-4, atol=1e-3)
 
 
 def test_prediction_fast_path_is_the_same_model_for_a_single_row():
