@@ -49,9 +49,10 @@ and why it is still the same model:
   i.i.d. draws of (theta, H), so its mean and std estimate the same predictive distribution;
   only different rows of one chunk are no longer independent of each other. Training keeps one
   NS-Dropout factor per row and unit;
-* single rows (``online()``): local reparameterisation, ``z ~ N(h mu, h^2 sigma^2)`` per layer,
-  which is exact in distribution for a row and draws S x width normals per layer instead of S
-  whole weight sets (350 000 numbers for S = 32 at the default sizes); no pandas on the way.
+* single rows (``online()``): the S weight sets and NS-Dropout factors of ``predict``'s first chunk,
+  drawn once when the server is made and folded into the weights (:class:`DrawnNetwork`), then one
+  row is a few numpy float32 matmuls: the numbers ``predict`` gives a row of its first 1024 (float32
+  rounding), the same predictive distribution for later rows; no draws and no pandas per row.
 
 Ablations: ``physics_loss=False`` drops w_p L_p; ``bayesian=False`` uses point weights and no
 NS-Dropout (K = S = 1, no KL, ``std`` None); ``dpc=False`` removes the encoder (gamma = 1, beta = 0).
@@ -60,7 +61,7 @@ NS-Dropout (K = S = 1, no KL, ``std`` None); ``dpc=False`` removes the encoder (
 from __future__ import annotations
 
 import copy
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -68,7 +69,7 @@ import torch
 from torch import nn
 
 from estimators.base import register
-from estimators.bayes import INPLACE_ACTIVATIONS, BayesMLP
+from estimators.bayes import BayesMLP
 from estimators.features import InputSpec
 from estimators.online import RowReader, check_finite
 from estimators.training import Batch, PINNConfig, pinn_loss
@@ -168,41 +169,97 @@ class DBPnet(VariationalEstimator):
         return self.online()
 
 
-class DrawnNetwork(nn.Module):
+def _numpy_activation(name: str) -> Callable[[np.ndarray], np.ndarray]:
+    """The in-place numpy twin of :data:`estimators.bayes.INPLACE_ACTIVATIONS` ``[name]`` (float32 arrays)."""
+    if name == "relu":
+        return lambda z: np.maximum(z, 0.0, out=z)
+    if name == "tanh":
+        return lambda z: np.tanh(z, out=z)
+    if name == "silu":
+        return lambda z: np.multiply(z, _sigmoid(z.copy()), out=z)
+    raise ValueError(f"unknown activation '{name}'")
+
+
+def _sigmoid(z: np.ndarray) -> np.ndarray:
+    """1 / (1 + exp(-z)) in place."""
+    np.negative(z, out=z)
+    np.exp(z, out=z)
+    z += 1.0
+    return np.reciprocal(z, out=z)
+
+
+class DrawnNetwork:
     """A fitted :class:`DBPnetNetwork` with the S weight sets and NS-Dropout factors that ``predict``'s "batch" mode
-    draws for its first chunk (generator seeded ``seed + 1``), drawn once and folded into the weights,
-    ``W'_k = diag(H_{k-1}) W_k``: each row is then S small matmuls batched over the sample axis, no new draws.
-    ``forward`` has the network's signature and ignores ``n_samples``, ``generator`` and ``mode``."""
+    draws for its first chunk (generator seeded ``seed`` as ``predict`` seeds it), drawn once and folded into the
+    weights, ``W'_k = diag(H_{k-1}) W_k``; the DPC encoder's point weights alongside. A call evaluates one row in
+    numpy float32: the DPC's FiLM pairs, the first layer as one matmul over all S sets (its input is the same row),
+    the others as S stacked matmuls. Called like the network (``n_samples``, ``generator`` and ``mode`` ignored), on
+    CPU tensors, returning the (S, 1, n_out) draws as a tensor; ``mlp`` is the network's, for ``stochastic``."""
 
     def __init__(self, net: DBPnetNetwork, n_samples: int, seed: int) -> None:
-        super().__init__()
         mlp = net.mlp
+        self.mlp = mlp
         gen = torch.Generator(device=next(net.parameters()).device).manual_seed(seed)
         n = n_samples if mlp.stochastic else 1
-        self.mlp, self.dpc, self.activation = mlp, net.dpc, INPLACE_ACTIVATIONS[mlp.activation]  # shared, not copied
-        self.weights: list[tuple[torch.Tensor, torch.Tensor]] = []
+        self._act = _numpy_activation(mlp.activation)
+        draws: list[tuple[torch.Tensor, torch.Tensor]] = []
         fold = None
         with torch.inference_mode():
             for k, layer in enumerate(mlp.layers):  # the draws of BayesMLP.forward(mode="batch"), in its order
                 w, b = layer.sample(n, gen)
-                self.weights.append((w if fold is None else w * fold, b))
+                draws.append((w if fold is None else w * fold, b))
                 if k < len(mlp.layers) - 1 and mlp.dropout is not None:
                     fold = mlp.dropout.factors((n, w.shape[2], 1), gen, w)
 
-    def forward(self, x: torch.Tensor, x_prev: torch.Tensor, n_samples: int = 1, generator: torch.Generator | None = None,
-                mode: str = "batch") -> torch.Tensor:
-        """(S, B, n_out): the first-chunk draws of ``predict`` applied to ``x`` (inference mode)."""
-        film = self.dpc(x, x_prev) if self.dpc is not None else None
-        h, last = x.unsqueeze(0), len(self.weights) - 1
-        for k, (w, b) in enumerate(self.weights):
-            z = torch.bmm(h.expand(w.shape[0], *h.shape[1:]), w).add_(b)
-            if k == last:
-                return z
-            z = self.activation(z)
+        def np32(t: torch.Tensor) -> np.ndarray:
+            return np.ascontiguousarray(t.detach().cpu().numpy(), dtype=np.float32)
+
+        w0, b0 = draws[0]
+        w0 = w0.expand(n, *w0.shape[1:])
+        self._first = (np32(w0.permute(1, 0, 2).reshape(w0.shape[1], -1)), np32(b0.expand(n, 1, b0.shape[2]).reshape(n, -1)))
+        self._rest = [(np32(w), np32(b)) for w, b in draws[1:]]
+        self._samples = n
+        self._dpc = None
+        if net.dpc is not None:
+            d = net.dpc
+            linear = lambda m: (np32(m.weight.T), np32(m.bias))  # noqa: E731  nn.Linear: x W^T + b
+            self._dpc = (np32(d.dx_scale), linear(d.mlp_d[0]), linear(d.mlp_d[2]), linear(d.mlp_g[0]), linear(d.mlp_g[2]),
+                         linear(d.film), d.widths)
+
+    def _film(self, x: np.ndarray, x_prev: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]] | None:
+        """:meth:`DPC.forward` of one row: (gamma, beta) (1, width) per hidden layer."""
+        if self._dpc is None:
+            return None
+        dx_scale, (wd1, bd1), (wd2, bd2), (wg1, bg1), (wg2, bg2), (wf, bf), widths = self._dpc
+        d = self._act(np.concatenate([(x - x_prev) / dx_scale, x], axis=-1) @ wd1 + bd1) @ wd2 + bd2
+        g = _sigmoid(self._act(x @ wg1 + bg1) @ wg2 + bg2)
+        gb = (g * d) @ wf + bf
+        n, out, start = sum(widths), [], 0
+        for w in widths:
+            out.append((1.0 + gb[:, start:start + w], gb[:, n + start:n + start + w]))
+            start += w
+        return out
+
+    def __call__(self, x: torch.Tensor, x_prev: torch.Tensor, n_samples: int = 1, generator: torch.Generator | None = None,
+                 mode: str = "batch") -> torch.Tensor:
+        """(S, 1, n_out): the first-chunk draws of ``predict`` applied to the row ``x`` (1, d) with its x_{t-1}."""
+        xn, film = x.numpy(), None
+        film = self._film(xn, x_prev.numpy())
+        w0, b0 = self._first
+        z = (xn @ w0).reshape(self._samples, -1)
+        z += b0
+        z = z[:, None, :]
+        for k, (w, b) in enumerate([(None, None), *self._rest]):
+            if w is not None:
+                z = np.matmul(z, w)
+                z += b
+            if k == len(self._rest):
+                return torch.from_numpy(z)
+            z = self._act(z)
             if film is not None:
                 gamma, beta = film[k]
-                z = z.mul_(gamma).add_(beta)
-            h = z
+                z *= gamma
+                z += beta
         raise AssertionError("unreachable: the output layer returns")
 
 
@@ -228,7 +285,6 @@ class OnlineDBPnet:
         self._x_scale = estimator.x_scaler_.scale.astype(np.float32)
         self._y_mean = estimator.y_scaler_.mean
         self._y_scale = estimator.y_scaler_.scale
-        self._device = estimator.device()
         estimator.net_.eval()
         served = copy.copy(estimator)  # shallow: the estimator's own _draws/_std over the drawn network, nothing copied
         served.net_ = DrawnNetwork(estimator.net_, estimator._predict_samples(), estimator.config.seed + 1)
@@ -251,7 +307,7 @@ class OnlineDBPnet:
             check_finite(self._est.name, row, self._columns)
             run, values = None, np.asarray(row, dtype=np.float32)
         z = (values - self._x_mean) / self._x_scale
-        x = torch.from_numpy(z).view(1, -1).to(self._device)
+        x = torch.from_numpy(z).view(1, -1)  # the drawn network serves on the CPU
         x_prev = self._prev.get(run, x)
         est = self._est
         with torch.inference_mode():
