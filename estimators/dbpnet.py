@@ -216,7 +216,7 @@ class DrawnNetwork:
 
         w0, b0 = draws[0]
         w0 = w0.expand(n, *w0.shape[1:])
-        self._first = (np32(w0.permute(1, 0, 2).reshape(w0.shape[1], -1)), np32(b0.expand(n, 1, b0.shape[2]).reshape(n, -1)))
+        self._first = (np32(w0.permute(1, 0, 2).reshape(w0.shape[1], -1)), np32(b0.expand(n, 1, b0.shape[2])))
         self._rest = [(np32(w), np32(b)) for w, b in draws[1:]]
         self._samples = n
         self._dpc = None
@@ -243,24 +243,20 @@ class DrawnNetwork:
     def __call__(self, x: torch.Tensor, x_prev: torch.Tensor, n_samples: int = 1, generator: torch.Generator | None = None,
                  mode: str = "batch") -> torch.Tensor:
         """(S, 1, n_out): the first-chunk draws of ``predict`` applied to the row ``x`` (1, d) with its x_{t-1}."""
-        xn, film = x.numpy(), None
+        xn = x.numpy()
         film = self._film(xn, x_prev.numpy())
         w0, b0 = self._first
-        z = (xn @ w0).reshape(self._samples, -1)
+        z = (xn @ w0).reshape(self._samples, 1, -1)
         z += b0
-        z = z[:, None, :]
-        for k, (w, b) in enumerate([(None, None), *self._rest]):
-            if w is not None:
-                z = np.matmul(z, w)
-                z += b
-            if k == len(self._rest):
-                return torch.from_numpy(z)
+        for k, (w, b) in enumerate(self._rest):
             z = self._act(z)
             if film is not None:
                 gamma, beta = film[k]
                 z *= gamma
                 z += beta
-        raise AssertionError("unreachable: the output layer returns")
+            z = np.matmul(z, w)
+            z += b
+        return torch.from_numpy(z)
 
 
 class OnlineDBPnet:
