@@ -6,9 +6,11 @@
   on a shared machine the wall time includes waiting for a core, the CPU time does not.
 * Latency: one new sample at a time through :func:`estimators.online.online` (the estimator's own
   online server where it has one, e.g. DBPnet keeps x_{t-1} itself), the rows given as dicts as a
-  data logger would hand them over; the median and the 99th percentile over ``latency_rows`` rows,
-  of the wall time and of the thread's CPU time (``time.thread_time``: on a shared machine the wall
-  time's tail is mostly waiting for a core, the CPU time's is the server's own).
+  data logger would hand them over; after ``LATENCY_WARMUP_ROWS`` untimed rows (compiled kernels
+  loaded, first-call allocations), the median and the 99th percentile over the next ``latency_rows``
+  rows of the run(s), of the wall time and of the thread's CPU time (``time.thread_time``: on a
+  shared machine the wall time's tail is mostly waiting for a core, the CPU time's is the server's
+  own). Issue 17's target: every estimator's CPU p99 <= 1 ms.
 
 ``bench perf`` calls :func:`measure_inference`; training time and memory are measured there.
 """
@@ -25,12 +27,14 @@ from estimators.base import Estimator
 from estimators.online import online
 from estimators.training import torch_threads
 
+LATENCY_WARMUP_ROWS = 10
+
 
 def measure_inference(estimator: Estimator, frames: pd.DataFrame, threads: int = 1, max_rows: int = 20000,
-                      repeats: int = 3, latency_rows: int = 500) -> dict[str, Any]:
+                      repeats: int = 3, latency_rows: int = 2000) -> dict[str, Any]:
     """Batched us/sample (wall and CPU) and single-sample latency (s) of a fitted estimator on ``frames``."""
-    if len(frames) < 2:
-        raise ValueError(f"measure_inference: need at least 2 rows, got {len(frames)}")
+    if len(frames) < LATENCY_WARMUP_ROWS + 1:
+        raise ValueError(f"measure_inference: need at least {LATENCY_WARMUP_ROWS + 1} rows, got {len(frames)}")
     rows = frames.iloc[:max_rows]
     with torch_threads(threads):
         estimator.predict(rows.iloc[:256])  # warm-up: lazy initialisation, allocator, caches
@@ -41,10 +45,11 @@ def measure_inference(estimator: Estimator, frames: pd.DataFrame, threads: int =
             best_wall = min(best_wall, time.perf_counter() - t0)
             best_cpu = min(best_cpu, time.process_time() - c0)
         server = online(estimator)
-        records = frames.iloc[:latency_rows].to_dict("records")
-        server.update(records[0])
+        records = frames.iloc[:LATENCY_WARMUP_ROWS + latency_rows].to_dict("records")
+        for record in records[:LATENCY_WARMUP_ROWS]:
+            server.update(record)
         latencies, cpu = [], []
-        for record in records[1:]:
+        for record in records[LATENCY_WARMUP_ROWS:]:
             c0, t0 = time.thread_time(), time.perf_counter()
             server.update(record)
             latencies.append(time.perf_counter() - t0)
