@@ -11,7 +11,9 @@ The numpy/torch code is the reference: this one agrees with it to rounding (``te
 
 :class:`FastSLLM` packs a vehicle's parameters lambda (from :func:`~suspension_sim.sllm.model.vehicle_model`)
 into flat arrays once; ``wheel_load`` then costs one compiled call per sample. A linkage that cannot
-close gives NaN loads (the caller reports it).
+close gives NaN loads (the caller reports it). Everything the kernels read from other modules (the
+channel layout, the root find's tolerance) is passed in as data, so numba's on-disk cache, which is
+only invalidated when this file changes, cannot keep a stale copy.
 """
 
 from __future__ import annotations
@@ -40,12 +42,11 @@ N_VECTORS = 14
 N_SCALARS = 23
 PUSH_NONE, PUSH_LOWER_ARM, PUSH_UPRIGHT = 0, 1, 2
 # vehicle-level parameters, entries of ``params``
-M_TOT, HALF_RHO_A, CD, CL, FRONT_SHARE, REAR_SHARE, CG_H, WHEELBASE, DRIVE_FRONT, FRONT_BIAS = range(10)
-# channels: positions in :data:`~suspension_sim.sllm.estimation.CHANNELS`
-CH_RACK, CH_SPEED, CH_IMU_ACC, CH_GYRO = (CHANNELS.index(n) for n in ("rack_pos_m", "vehicle_speed_m_per_s", "imu_acc_x_m_per_s2",
-                                                                     "imu_gyro_x_rad_per_s"))
-CH_CORNER = CHANNELS.index("fl_susp_travel_m")
-CH_PER_CORNER = 9  # travel, strut force, wheel speed, sprung acc xyz, unsprung acc xyz
+M_TOT, HALF_RHO_A, CD, CL, FRONT_SHARE, REAR_SHARE, CG_H, WHEELBASE, DRIVE_FRONT, FRONT_BIAS, THETA_TOL = range(11)
+# channel layout, entries of ``layout``: positions in CHANNELS (passed in, not frozen into the cached kernel)
+CH_RACK, CH_SPEED, CH_IMU_ACC, CH_GYRO, CH_CORNER, CH_PER_CORNER = range(6)
+CORNER_CHANNELS = ("susp_travel_m", "strut_force_N", "wheel_speed_rad_per_s", *(f"{kind}_acc_{a}_m_per_s2" for kind in ("sprung", "unsprung")
+                                                                                 for a in "xyz"))
 NEWTON_ITERATIONS = 60
 NEWTON_STEP_RAD = 1e-7
 
@@ -87,11 +88,28 @@ class FastSLLM:
         front_share, rear_share = (load / sum(static) for load in static)
         self.params = np.array([vm.total_mass_kg, 0.5 * aero.air_density_kg_per_m3 * aero.frontal_area_m2, aero.drag_coefficient,
                                 aero.lift_coefficient, front_share, rear_share, v.chassis.cg_height_m, v.chassis.wheelbase_m,
-                                {"front": 1.0, "rear": 0.0, "all": 0.5}[v.drivetrain.driven_axle], v.brakes.front_bias])
+                                {"front": 1.0, "rear": 0.0, "all": 0.5}[v.drivetrain.driven_axle], v.brakes.front_bias, THETA_TOL_RAD])
+        self.layout = channel_layout()
 
     def wheel_load(self, channels: np.ndarray) -> np.ndarray:
         """Tire loads (4,) in N (fl, fr, rl, rr) of one sample, ``channels`` (float64) in :data:`CHANNELS` order."""
-        return wheel_load_one(self.points, self.vectors, self.scalars, self.params, channels)
+        return wheel_load_one(self.points, self.vectors, self.scalars, self.params, self.layout, channels)
+
+
+def channel_layout() -> np.ndarray:
+    """Where the kernel finds its inputs in :data:`CHANNELS` (checked contiguous: xyz, and per corner in ``CORNER_CHANNELS`` order)."""
+    first = CHANNELS.index(f"{CORNERS[0]}_{CORNER_CHANNELS[0]}")
+    per_corner = len(CORNER_CHANNELS)
+    for i, c in enumerate(CORNERS):
+        for j, name in enumerate(CORNER_CHANNELS):
+            if CHANNELS.index(f"{c}_{name}") != first + per_corner * i + j:
+                raise ValueError(f"SLLM channels: {c}_{name} is not where the compiled SLLM reads it")
+    starts = [CHANNELS.index(n) for n in ("rack_pos_m", "vehicle_speed_m_per_s", "imu_acc_x_m_per_s2", "imu_gyro_x_rad_per_s")]
+    for start, kind in zip(starts[2:], ("imu_acc", "imu_gyro"), strict=True):
+        unit = "m_per_s2" if kind == "imu_acc" else "rad_per_s"
+        if [CHANNELS.index(f"{kind}_{a}_{unit}") for a in "xyz"] != [start, start + 1, start + 2]:
+            raise ValueError(f"SLLM channels: {kind} x, y, z are not contiguous")
+    return np.array([*starts, first, per_corner], dtype=np.int64)
 
 
 @njit(cache=True)
@@ -207,7 +225,7 @@ def _coilover_length(p: np.ndarray, vec: np.ndarray, sc: np.ndarray, theta: floa
 
 
 @njit(cache=True)
-def _theta_for_compression(p: np.ndarray, vec: np.ndarray, sc: np.ndarray, x_d: float, rack: float) -> float:
+def _theta_for_compression(p: np.ndarray, vec: np.ndarray, sc: np.ndarray, x_d: float, rack: float, tol: float) -> float:
     """Lower-arm angle whose coil-over is ``x_d`` shorter than at design, the bracket's end beyond it (``clip=True``)."""
     target = sc[L_DES] - x_d
     lo, hi = sc[TH_LO], sc[TH_HI]
@@ -224,7 +242,7 @@ def _theta_for_compression(p: np.ndarray, vec: np.ndarray, sc: np.ndarray, x_d: 
         df = (_coilover_length(p, vec, sc, theta + NEWTON_STEP_RAD, rack) - target - f) / NEWTON_STEP_RAD
         step = theta - f / (df if df < 0.0 else -1.0)
         new = step if lo <= step <= hi else 0.5 * (lo + hi)
-        if abs(new - theta) < THETA_TOL_RAD:
+        if abs(new - theta) < tol:
             return new
         theta = new
     return theta
@@ -251,11 +269,12 @@ def _column(out: np.ndarray, fk: np.ndarray, at_k: np.ndarray, mk: np.ndarray, f
 
 
 @njit(cache=True)
-def wheel_load_one(points: np.ndarray, vectors: np.ndarray, scalars: np.ndarray, params: np.ndarray,
+def wheel_load_one(points: np.ndarray, vectors: np.ndarray, scalars: np.ndarray, params: np.ndarray, layout: np.ndarray,
                    ch: np.ndarray) -> np.ndarray:
     """Estimation-mode tire loads (4,) in N of one sample (module docstring; :class:`FastSLLM` packs the arguments)."""
     zero3 = np.zeros(3)
-    rack = ch[CH_RACK]
+    rack = ch[layout[CH_RACK]]
+    corner0, per_corner, imu, gyro0 = layout[CH_CORNER], layout[CH_PER_CORNER], layout[CH_IMU_ACC], layout[CH_GYRO]
     poses = np.empty((4, points.shape[1], 3))
     rots = np.empty((4, 3, 3))
     thetas, phis = np.empty(4), np.empty(4)
@@ -263,7 +282,7 @@ def wheel_load_one(points: np.ndarray, vectors: np.ndarray, scalars: np.ndarray,
     for i in range(4):
         p, vec, sc = points[i], vectors[i], scalars[i]
         x_a = sc[SIDE] * rack
-        theta = _theta_for_compression(p, vec, sc, ch[CH_CORNER + CH_PER_CORNER * i], x_a)
+        theta = _theta_for_compression(p, vec, sc, ch[corner0 + per_corner * i], x_a, params[THETA_TOL])
         pose, rot, phi = _pose(p, vec, sc, theta, x_a)
         for j in range(points.shape[1]):
             poses[i, j] = _mirror(pose[j], sc[SIDE])
@@ -274,10 +293,10 @@ def wheel_load_one(points: np.ndarray, vectors: np.ndarray, scalars: np.ndarray,
     ex = np.array([1.0, 0.0, 0.0])
     x_r = _unit(ex - _dot(ex, n) * n)
     y_r = _cross(n, x_r)
-    speed = ch[CH_SPEED]
+    speed = ch[layout[CH_SPEED]]
     f_aero = np.array([-params[HALF_RHO_A] * params[CD] * speed * abs(speed), 0.0, params[HALF_RHO_A] * params[CL] * speed * speed])
-    f_imu = ch[CH_IMU_ACC:CH_IMU_ACC + 3].copy()
-    gyro = ch[CH_GYRO:CH_GYRO + 3].copy()
+    f_imu = ch[imu:imu + 3].copy()
+    gyro = ch[gyro0:gyro0 + 3].copy()
     total = params[M_TOT] * f_imu - f_aero
     fz_tot, fx_tot, fy_tot = _dot(total, n), _dot(total, x_r), _dot(total, y_r)
     transfer = params[CG_H] / params[WHEELBASE] * fx_tot
@@ -289,7 +308,7 @@ def wheel_load_one(points: np.ndarray, vectors: np.ndarray, scalars: np.ndarray,
     fz = np.empty(4)
     for i in range(4):
         vec, sc, pts, rot = vectors[i], scalars[i], poses[i], rots[i]
-        base = CH_CORNER + CH_PER_CORNER * i
+        base = corner0 + per_corner * i
         arb = -sc[ARB] * (thetas[i] - thetas[int(sc[OTHER])])
         axis = rot @ vec[WAX0]
         down = -n + _dot(n, axis) * axis
