@@ -16,9 +16,10 @@ window). A stateful filter whose estimate depends on the whole past (the EKF) pr
 ``BufferedOnline`` builds a DataFrame and runs the batch pipeline per sample (milliseconds); every
 built-in estimator serves through its own ``_online()`` without one: :class:`RowReader` reads the
 row's inputs into a preallocated buffer, :class:`NetOnline` runs a network on the standardised
-x_t, x_{t-1} in inference mode (PINN, A-PINN; B-PINN with its S weight sets drawn once), the LSTM
-shifts a per-run window, the SLLM solves the one sample in numpy, the static estimator looks up a
-table.
+x_t, x_{t-1} in inference mode (PINN, A-PINN; B-PINN with its S weight sets drawn once), DBPnet
+serves its first-chunk draws drawn once (numpy), the LSTM shifts a per-run window, the SLLM solves
+the one sample in a compiled kernel (:mod:`suspension_sim.sllm.fast`; sllm-residual adds its MLP),
+the static estimator looks up a table.
 
 Every ``update`` checks its sample first: a non-finite input (NaN or inf in a sensor channel or the
 time) raises :class:`NonFiniteInputError`, one line naming the run, the column and the time, and
