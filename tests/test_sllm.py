@@ -10,6 +10,7 @@ import pytest
 import torch
 
 from datagen.schema import clean_name
+from estimators.physics import PhysicsUndefinedError
 from estimators.sllm import SLLMEstimator
 from suspension_sim.crosscheck import run_channels, simulate_runs
 from suspension_sim.mjcf import CORNERS
@@ -162,3 +163,14 @@ def test_compiled_one_sample_sllm_matches_the_batch_equations(family, fs_frames,
         fast = FastSLLM(vehicle)
         got = np.stack([fast.wheel_load(np.ascontiguousarray(r)) for r in rows])
         np.testing.assert_allclose(got, ref, rtol=1e-9, atol=1e-6)
+
+
+def test_online_sample_the_sllm_cannot_evaluate_is_one_clear_error(fs_frames):
+    """All-zero channels: no contact plane (the IMU's total force is zero); online says so in one line, as predict does."""
+    est = SLLMEstimator().fit(fs_frames)
+    row = {**{c: 0.0 for c in CHANNELS}, "vehicle": "fs_car", "run_id": "r0", "time_s": 0.0}
+    with pytest.raises(PhysicsUndefinedError, match="sllm online: run 'r0': non-finite wheel load") as err:
+        est.online().update(row)
+    assert "\n" not in str(err.value)
+    with pytest.raises(PhysicsUndefinedError, match="non-finite wheel load"):
+        est.predict(pd.DataFrame([row]))

@@ -112,27 +112,27 @@ def channel_layout() -> np.ndarray:
     return np.array([*starts, first, per_corner], dtype=np.int64)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _dot(a: np.ndarray, b: np.ndarray) -> float:
     return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _unit(a: np.ndarray) -> np.ndarray:
     return a / math.sqrt(_dot(a, a))
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _norm(a: np.ndarray) -> float:
     return math.sqrt(_dot(a, a))
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _rotate_about(o: np.ndarray, u: np.ndarray, p: np.ndarray, t: float) -> np.ndarray:
     """Rodrigues: ``p`` turned by ``t`` about the axis through ``o`` along unit ``u``."""
     r = p - o
@@ -140,7 +140,7 @@ def _rotate_about(o: np.ndarray, u: np.ndarray, p: np.ndarray, t: float) -> np.n
     return o + r * c + _cross(u, r) * s + u * _dot(u, r) * (1.0 - c)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _skew(u: np.ndarray) -> np.ndarray:
     k = np.zeros((3, 3))
     k[0, 1], k[0, 2] = -u[2], u[1]
@@ -149,7 +149,7 @@ def _skew(u: np.ndarray) -> np.ndarray:
     return k
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _rssr(o: np.ndarray, u: np.ndarray, p0: np.ndarray, q: np.ndarray, length: float, t_ref: float) -> float:
     """Root of ``A sin t + B cos t + C = 0`` nearest ``t_ref`` (NaN if the linkage cannot close)."""
     r = p0 - o
@@ -173,7 +173,7 @@ def _rssr(o: np.ndarray, u: np.ndarray, p0: np.ndarray, q: np.ndarray, length: f
     return best
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _pose(p: np.ndarray, vec: np.ndarray, sc: np.ndarray, theta: float, rack: float) -> tuple[np.ndarray, np.ndarray, float]:
     """Left-corner pose at lower-arm angle ``theta`` and rack travel ``rack``: points (rows of ``POINT_NAMES``; the
     strut's at CO_ARM and PR_O/PR_I), the upright rotation and the upper-arm angle."""
@@ -210,7 +210,7 @@ def _pose(p: np.ndarray, vec: np.ndarray, sc: np.ndarray, theta: float, rack: fl
     return out, rot, phi
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _coilover_length(p: np.ndarray, vec: np.ndarray, sc: np.ndarray, theta: float, rack: float) -> float:
     mode = int(sc[PUSH_MODE])
     if mode == PUSH_NONE:
@@ -224,7 +224,7 @@ def _coilover_length(p: np.ndarray, vec: np.ndarray, sc: np.ndarray, theta: floa
     return _norm(arm - p[CO_CH])
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _theta_for_compression(p: np.ndarray, vec: np.ndarray, sc: np.ndarray, x_d: float, rack: float, tol: float) -> float:
     """Lower-arm angle whose coil-over is ``x_d`` shorter than at design, the bracket's end beyond it (``clip=True``)."""
     target = sc[L_DES] - x_d
@@ -248,7 +248,7 @@ def _theta_for_compression(p: np.ndarray, vec: np.ndarray, sc: np.ndarray, x_d: 
     return theta
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _mirror(a: np.ndarray, side: float) -> np.ndarray:
     """A point or vector of the left corner on this corner's side (y negated on the right)."""
     if side > 0.0:
@@ -256,7 +256,7 @@ def _mirror(a: np.ndarray, side: float) -> np.ndarray:
     return np.array([a[0], -a[1], a[2]])
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _column(out: np.ndarray, fk: np.ndarray, at_k: np.ndarray, mk: np.ndarray, fl: np.ndarray, at_l: np.ndarray,
             rk: np.ndarray, rl: np.ndarray) -> None:
     """Add the equation column of a unit load (force fk at at_k plus moment mk on the knuckle, fl at at_l on the lower arm)."""
@@ -268,7 +268,7 @@ def _column(out: np.ndarray, fk: np.ndarray, at_k: np.ndarray, mk: np.ndarray, f
     out[9:12] += m_l
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def wheel_load_one(points: np.ndarray, vectors: np.ndarray, scalars: np.ndarray, params: np.ndarray, layout: np.ndarray,
                    ch: np.ndarray) -> np.ndarray:
     """Estimation-mode tire loads (4,) in N of one sample (module docstring; :class:`FastSLLM` packs the arguments)."""
