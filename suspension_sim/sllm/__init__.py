@@ -6,7 +6,8 @@
 * link forces: :func:`link_forces` (numpy, batched; :mod:`suspension_sim.sllm.torch` the same in
   torch) solves the knuckle and lower-arm equilibrium for the tire load and every link force;
 * :func:`wheel_load`: estimation mode, the four tire loads from sensor channels alone
-  (:mod:`suspension_sim.sllm.estimation`).
+  (:mod:`suspension_sim.sllm.estimation`); :mod:`suspension_sim.sllm.fast` the same for one sample,
+  compiled (online serving).
 """
 
 from suspension_sim.sllm.equilibrium import CornerGeometry, CornerLoads, LinkForces
