@@ -18,6 +18,8 @@ vehicle, run and row.
 
 from __future__ import annotations
 
+import hashlib
+from collections import OrderedDict
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
 
@@ -82,21 +84,51 @@ def sllm_physics() -> PhysicsFn:
     return physics_fz
 
 
+MEMO_ENTRIES = 4  # frames whose SLLM loads a process keeps: a search's trials and a worker's fits share their frames
+_MEMO: OrderedDict[str, np.ndarray] = OrderedDict()
+
+
 def physics_loads(frames: pd.DataFrame, physics: PhysicsFn | None = None,
                   vehicles: Mapping[str, Vehicle] | None = None) -> np.ndarray:
-    """f(x; lambda) for every row, (N, 4) float64 in N, each row with its own vehicle's parameters."""
+    """f(x; lambda) for every row, (N, 4) float64 in N, each row with its own vehicle's parameters.
+
+    The SLLM's (``physics`` None) loads are a pure function of the frames' numeric columns, their vehicle
+    column and those vehicles' parameters: they are kept for the last :data:`MEMO_ENTRIES` frames, keyed by a
+    BLAKE2 digest of exactly those, so every fit on the same training frames (a search's trials, the seeds)
+    evaluates the SLLM once per process."""
     fn = physics if physics is not None else sllm_physics()
     if VEHICLE_KEY not in frames.columns:
         raise PhysicsUndefinedError(f"physics loss: frames have no {VEHICLE_KEY!r} column to take the parameters lambda from")
-    out = np.empty((len(frames), 4))
     names = frames[VEHICLE_KEY].to_numpy()
-    for name in pd.unique(names):
-        vehicle = _vehicle(str(name), vehicles)
+    models = {str(name): _vehicle(str(name), vehicles) for name in pd.unique(names)}
+    key = _memo_key(frames, models) if physics is None else None
+    if key is not None and key in _MEMO:
+        _MEMO.move_to_end(key)
+        return _MEMO[key].copy()
+    out = np.empty((len(frames), 4))
+    for name, vehicle in models.items():
         rows = np.flatnonzero(names == name)
         for start in range(0, len(rows), CHUNK_ROWS):
             chunk = rows[start:start + CHUNK_ROWS]
             out[chunk] = _evaluate(fn, frames.iloc[chunk], vehicle)
+    if key is not None:
+        _MEMO[key] = out.copy()
+        while len(_MEMO) > MEMO_ENTRIES:
+            _MEMO.popitem(last=False)
     return out
+
+
+def _memo_key(frames: pd.DataFrame, models: Mapping[str, Vehicle]) -> str:
+    """Digest of what the SLLM's loads depend on: every numeric column (name, dtype, values in row order), the
+    vehicle column and the parameters of each vehicle."""
+    digest = hashlib.blake2b(digest_size=20)
+    for name, dtype in frames.dtypes.items():
+        if pd.api.types.is_numeric_dtype(dtype):
+            digest.update(f"{name}:{dtype}:".encode())
+            digest.update(np.ascontiguousarray(frames[name].to_numpy()).tobytes())
+    digest.update("\x00".join(map(str, frames[VEHICLE_KEY].to_numpy())).encode())
+    digest.update(repr(sorted(models.items())).encode())
+    return digest.hexdigest()
 
 
 def _vehicle(name: str, vehicles: Mapping[str, Vehicle] | None) -> Vehicle:

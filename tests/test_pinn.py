@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import re
 import subprocess
 import sys
@@ -14,6 +15,7 @@ import torch
 from estimators.base import TrainingProgress
 from estimators.physics import PhysicsBatch, PhysicsUndefinedError, physics_loads
 from estimators.pinn import PINN
+from estimators.vehicles import vehicle
 
 
 @pytest.fixture(scope="module")
@@ -67,6 +69,37 @@ def test_physics_loads_use_each_rows_own_vehicle(frames, quarter_car_physics):
         rows = (mixed["vehicle"] == name).to_numpy()
         np.testing.assert_array_equal(both[rows], physics_loads(mixed[rows], quarter_car_physics))
     assert not np.allclose(both[:50].mean(), both[50:].mean())
+
+
+def test_sllm_loads_are_kept_per_frames_content(frames, monkeypatch):
+    """The SLLM's loads of the same frames are evaluated once (a copy each time); a changed channel, another row
+    order or other vehicle parameters are evaluated again and give the SLLM's own answer."""
+    from estimators import physics
+
+    train, _ = frames
+    part = train.iloc[:300].reset_index(drop=True)
+    calls: list[int] = []
+    evaluate = physics._evaluate
+
+    def counting(fn, rows, vehicle):
+        calls.append(len(rows))
+        return evaluate(fn, rows, vehicle)
+
+    monkeypatch.setattr(physics, "_MEMO", type(physics._MEMO)())
+    monkeypatch.setattr(physics, "_evaluate", counting)
+    first = physics_loads(part)
+    again = physics_loads(part.copy())
+    again[:] = 0.0
+    assert len(calls) == 1 and np.array_equal(physics_loads(part), first)
+    bumped = part.copy()
+    bumped.loc[7, "fl_strut_force_N"] += 100.0
+    changed = physics_loads(bumped)
+    assert len(calls) == 2 and not np.array_equal(changed[7], first[7]) and np.array_equal(changed[8:], first[8:])
+    np.testing.assert_array_equal(physics_loads(part.iloc[::-1].reset_index(drop=True)), first[::-1])
+    name = str(part["vehicle"].iloc[0])
+    drawn = vehicle(name)
+    heavier = {name: dataclasses.replace(drawn, front=dataclasses.replace(drawn.front, unsprung_mass_kg=drawn.front.unsprung_mass_kg + 10.0))}
+    assert len(calls) == 3 and not np.array_equal(physics_loads(part, vehicles=heavier), first) and len(calls) == 4
 
 
 def test_undefined_physics_gives_one_clear_error(frames, quarter_car_physics):
