@@ -42,11 +42,11 @@ from dataclasses import dataclass
 
 import mujoco
 import numpy as np
-from numba import njit
 
 from suspension_sim.chassis_control import P_ESC, P_MAX_TORQUE, P_PERIOD_STEPS, S_CAP, S_COUNT, S_ESC, S_NCOLS, abs_update, control_params, esc_update, reset_state
 from suspension_sim.elasto import effective_arb_Nm_per_rad
 from suspension_sim.fileio import FileSafetyError
+from suspension_sim.jitcache import cached_njit
 from suspension_sim.kinematics import CornerKinematics
 from suspension_sim.mjcf import CORNERS, build_vehicle_xml, corner_infos, model_dir
 from suspension_sim.road import Road, RoadSpec, road_query
@@ -95,7 +95,7 @@ class Controls:
     brake_torque_Nm: float = 0.0
 
 
-@njit(cache=True)
+@cached_njit()
 def _vel_at(cvel: np.ndarray, ref: np.ndarray, body: int, p: np.ndarray, out: np.ndarray) -> None:
     """Linear velocity (world) of the point ``p`` fixed to ``body``."""
     w0, w1, w2 = cvel[body, 0], cvel[body, 1], cvel[body, 2]
@@ -105,7 +105,7 @@ def _vel_at(cvel: np.ndarray, ref: np.ndarray, body: int, p: np.ndarray, out: np
     out[2] = cvel[body, 5] + w0 * r1 - w1 * r0
 
 
-@njit(cache=True)
+@cached_njit()
 def _step_kernel(xpos, xmat, cvel, subtree_com, qpos, ten_length, ten_velocity, xfrc, qfrc, ctrl, frictionloss,
                  idx, cpar, vpar, tires, spin_local, dampers, slip_state, out, controls, chassis, mu,
                  grid, x0, y0, inv_dx, elev_z, elev_x0, elev_inv_dx, events, ccpar, ccstate):
@@ -271,7 +271,7 @@ def _step_kernel(xpos, xmat, cvel, subtree_com, qpos, ten_length, ten_velocity, 
     xfrc[chassis, 5] = q0 * f1 - q1 * f0 + react2
 
 
-@njit(cache=True)
+@cached_njit()
 def _damper(tables: np.ndarray, i: int, v: float) -> float:
     """Signed damper force from corner ``i``'s table (rows: velocity, force; NaN-padded)."""
     vel = tables[i, 0]
