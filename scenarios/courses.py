@@ -30,6 +30,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from suspension_sim.jitcache import cached_njit
+
 SKIDPAD_INNER_DIAMETER_M = 15.25
 SKIDPAD_OUTER_DIAMETER_M = 21.25  # inner + 2 x track
 SKIDPAD_CENTRE_DISTANCE_M = 18.25
@@ -151,6 +153,11 @@ class RoadPath:
         k = np.where(extra == 0.0, np.interp(sc, self.s_m, self.curvature_per_m), 0.0)
         return x, y, h, k
 
+    def curvature_at(self, s_m: float) -> float:
+        """The curvature of :meth:`sample` at one arc length (1/m), without the position and heading."""
+        sc = min(max(s_m, 0.0), self.length_m)
+        return float(np.interp(sc, self.s_m, self.curvature_per_m)) if s_m == sc else 0.0
+
     def lateral_error_and_heading(self, x_m: float, y_m: float, s_hint_m: float | None = None,
                                   window_m: tuple[float, float] = (-10.0, 30.0)) -> tuple[float, float, float]:
         """Nearest point of the path to (x, y): ``(lateral_error_m, heading_rad, s_m)``.
@@ -166,25 +173,17 @@ class RoadPath:
             hi = min(self.s_m.size - 1, int(np.searchsorted(self.s_m, s_hint_m + window_m[1])) + 1)
             if hi <= lo:
                 lo, hi = max(0, self.s_m.size - 2), self.s_m.size - 1
-        ax, ay = self.x_m[lo:hi], self.y_m[lo:hi]
-        dx, dy = self.x_m[lo + 1:hi + 1] - ax, self.y_m[lo + 1:hi + 1] - ay
-        seg2 = dx * dx + dy * dy
-        t = np.clip(((x_m - ax) * dx + (y_m - ay) * dy) / seg2, 0.0, 1.0)
-        ex, ey = x_m - (ax + t * dx), y_m - (ay + t * dy)
-        i = int(np.argmin(ex * ex + ey * ey))
-        j = lo + i
-        s = float(self.s_m[j] + t[i] * (self.s_m[j + 1] - self.s_m[j]))
+        j, t, s, lateral = _nearest_on_segments(self.s_m, self.x_m, self.y_m, lo, hi, float(x_m), float(y_m))
         # Beyond the ends the path is its straight continuation: measure along that.
-        if (j == 0 and t[i] == 0.0) or (j + 1 == self.s_m.size - 1 and t[i] == 1.0):
-            k = 0 if j == 0 and t[i] == 0.0 else -1
+        if (j == 0 and t == 0.0) or (j + 1 == self.s_m.size - 1 and t == 1.0):
+            k = 0 if j == 0 and t == 0.0 else -1
             h = float(self.heading_rad[k])
             c, sn = math.cos(h), math.sin(h)
             rx, ry = x_m - self.x_m[k], y_m - self.y_m[k]
             along = rx * c + ry * sn
             if (k == 0 and along < 0.0) or (k == -1 and along > 0.0):
                 return float(ry * c - rx * sn), h, float(self.s_m[k] + along)
-        lateral = (dx[i] * ey[i] - dy[i] * ex[i]) / math.sqrt(seg2[i])
-        return float(lateral), float(np.interp(s, self.s_m, self.heading_rad)), s
+        return lateral, float(np.interp(s, self.s_m, self.heading_rad)), s
 
     def offset(self, lateral_m: float | np.ndarray) -> RoadPath:
         """The path moved ``lateral_m`` to the left (a constant, or one value per sample)."""
@@ -428,3 +427,21 @@ def asymmetric_ellipse(fast_radius_m: float = 22.0, slow_radius_m: float = 9.0, 
     spans["slalom"] = (s_sl, s_sl_end)
     spans["slow_corner"] = (s_sl_end + 0.5 * rest, s_sl_end + 0.5 * rest + r2 * slow.angle_rad)
     return path, spans
+
+
+@cached_njit()
+def _nearest_on_segments(s_m: np.ndarray, x_m: np.ndarray, y_m: np.ndarray, lo: int, hi: int, x: float, y: float) -> tuple[int, float, float, float]:
+    """Nearest point to (x, y) on the polyline segments lo..hi - 1 (the first of equals): (segment j, its parameter t
+    in [0, 1], arc length s, signed distance, + left of the segment's direction)."""
+    best, j, t_best, ex_best, ey_best = np.inf, lo, 0.0, 0.0, 0.0
+    for i in range(lo, hi):
+        dx, dy = x_m[i + 1] - x_m[i], y_m[i + 1] - y_m[i]
+        t = ((x - x_m[i]) * dx + (y - y_m[i]) * dy) / (dx * dx + dy * dy)
+        t = min(max(t, 0.0), 1.0)
+        ex, ey = x - (x_m[i] + t * dx), y - (y_m[i] + t * dy)
+        d2 = ex * ex + ey * ey
+        if d2 < best:
+            best, j, t_best, ex_best, ey_best = d2, i, t, ex, ey
+    dx, dy = x_m[j + 1] - x_m[j], y_m[j + 1] - y_m[j]
+    s = s_m[j] + t_best * (s_m[j + 1] - s_m[j])
+    return j, t_best, s, (dx * ey_best - dy * ex_best) / math.sqrt(dx * dx + dy * dy)

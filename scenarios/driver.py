@@ -200,7 +200,7 @@ class PreviewSteering:
         s = self.track(state)
         e, heading, s_p = self.path.lateral_error_and_heading(px, py, s)
         e -= self.params.lane_offset_m
-        k_path = float(self.path.sample(s_p)[3])
+        k_path = self.path.curvature_at(s_p)
         look = self.params.min_lookahead_m + self.params.preview_time_s * v
         offset = e + look * math.sin(state.yaw_rad + 2.0 * half - heading)
         k = k_path - 2.0 * offset / (look * look)
