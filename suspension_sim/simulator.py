@@ -449,12 +449,12 @@ class Simulator:
     def set_controls(self, controls: Controls) -> None:
         """Apply driver inputs (held until changed); the rack follows the steering wheel."""
         v = self.vehicle
-        sw = float(np.clip(controls.steering_wheel_angle_rad, -v.steering.max_steering_wheel_angle_rad, v.steering.max_steering_wheel_angle_rad))
+        sw = _clip(controls.steering_wheel_angle_rad, -v.steering.max_steering_wheel_angle_rad, v.steering.max_steering_wheel_angle_rad)
         self.controls[0] = sw
-        self.controls[1] = float(np.clip(controls.drive_torque_Nm, -v.drivetrain.max_drive_torque_Nm, v.drivetrain.max_drive_torque_Nm))
-        self.controls[2] = float(np.clip(controls.brake_torque_Nm, 0.0, v.brakes.max_torque_Nm))
+        self.controls[1] = _clip(controls.drive_torque_Nm, -v.drivetrain.max_drive_torque_Nm, v.drivetrain.max_drive_torque_Nm)
+        self.controls[2] = _clip(controls.brake_torque_Nm, 0.0, v.brakes.max_torque_Nm)
         travel = v.steering.rack_travel_m
-        self.model.eq_data[self.steer_eq, 0] = float(np.clip(sw * self.rack_per_steering_wheel_rad, -travel, travel))
+        self.model.eq_data[self.steer_eq, 0] = _clip(sw * self.rack_per_steering_wheel_rad, -travel, travel)
 
     def step(self, n: int = 1) -> None:
         """Advance ``n`` physics steps of ``dt`` with the current controls."""
@@ -558,6 +558,13 @@ class Simulator:
     @property
     def total_mass_kg(self) -> float:
         return float(self.model.body_subtreemass[self.chassis_id])
+
+
+def _clip(value: float, low: float, high: float) -> float:
+    """``float(np.clip(value, low, high))`` of one scalar without numpy's call overhead, bit for bit: NaN stays NaN
+    and a tie keeps ``value`` (``np.clip(-0.0, 0.0, 1.0)`` is ``-0.0``)."""
+    v = low if value < low else value
+    return float(high if v > high else v)
 
 
 def _body_inertia_tensor(model: mujoco.MjModel, body: int) -> np.ndarray:

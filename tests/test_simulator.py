@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import mujoco
 import numpy as np
 import pytest
@@ -205,3 +207,15 @@ def test_settle_to_tolerance_comes_to_rest_with_the_static_loads_of_the_fixed_se
     fz, fz_fixed = settled.tire_state[:, T_FZ], fixed.tire_state[:, T_FZ]
     np.testing.assert_allclose(fz, fz_fixed, rtol=1e-3)
     assert fz.sum() == pytest.approx(settled.total_mass_kg * GRAVITY_M_PER_S2, rel=0.01)
+
+
+def test_scalar_clip_is_numpy_clip_bit_for_bit() -> None:
+    """set_controls limits the driver's inputs with _clip: the same floats as np.clip, signed zeros and NaN included."""
+    from suspension_sim.simulator import _clip
+
+    values = [math.nan, -0.0, 0.0, -1.0, 1.0, 0.5, -2.0, 2.0, math.inf, -math.inf, 5e-324]
+    bounds = [-1.0, -0.0, 0.0, 1.0]
+    for v in values:
+        for lo in bounds:
+            for hi in (b for b in bounds if b >= lo):
+                assert repr(_clip(v, lo, hi)) == repr(float(np.clip(v, lo, hi))), (v, lo, hi)
