@@ -544,8 +544,8 @@ class Simulator:
 
     @property
     def yaw_rad(self) -> float:
-        w, x, y, z = self.data.qpos[3:7]
-        return float(np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z)))
+        w, x, y, z = self.data.qpos[3:7].tolist()  # Python floats: the same IEEE arithmetic, less overhead
+        return float(np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z)))  # numpy's atan2: math.atan2 differs in the last bit
 
     def sensor(self, name: str) -> np.ndarray:
         return self.data.sensor(name).data.copy()

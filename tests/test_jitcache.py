@@ -75,7 +75,7 @@ def test_every_cached_kernel_that_calls_another_file_tracks_it() -> None:
     names = {Path(p).name for p in dependency_files(simulator._step_kernel.py_func)}
     assert {"tire.py", "road.py", "chassis_control.py"} <= names
     checked = 0
-    for path in sorted((ROOT / "suspension_sim").rglob("*.py")):
+    for path in sorted([*(ROOT / "suspension_sim").rglob("*.py"), *(ROOT / "scenarios").rglob("*.py")]):
         if "njit" not in path.read_text():
             continue
         module = importlib.import_module(".".join(path.relative_to(ROOT).with_suffix("").parts))
@@ -84,4 +84,4 @@ def test_every_cached_kernel_that_calls_another_file_tracks_it() -> None:
                 checked += 1
                 if dependency_files(obj.py_func):
                     assert isinstance(obj._cache, DependencyFunctionCache), f"{module.__name__}.{obj.__name__}: use cached_njit"
-    assert checked >= 20
+    assert checked >= 21
