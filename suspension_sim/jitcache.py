@@ -7,7 +7,8 @@ is ``njit(cache=True)`` whose cache stamp (the locator's ``get_source_stamp``, w
 compares with the stamp in the cache index and recompiles on a mismatch) also holds the SHA-256
 of the source file of every jitted function the kernel references, transitively
 (:func:`dependency_files`). The cache stays where numba puts it (``__pycache__`` next to the
-source, else the user-wide numba cache dir); ``NUMBA_CACHE_DIR`` is honoured as in numba.
+source, else the user-wide numba cache dir); ``NUMBA_CACHE_DIR`` is honoured as in numba, but
+``NUMBA_CACHE_LOCATOR_CLASSES`` replaces these locators and with them the dependency stamp.
 
 Callees are found by name in the kernel's globals (``f(...)`` or ``module.f(...)``) when the
 kernel is decorated, so they must be imported at the top of its module, as everywhere here.
