@@ -42,11 +42,11 @@ from dataclasses import dataclass
 
 import mujoco
 import numpy as np
-from numba import njit
 
 from suspension_sim.chassis_control import P_ESC, P_MAX_TORQUE, P_PERIOD_STEPS, S_CAP, S_COUNT, S_ESC, S_NCOLS, abs_update, control_params, esc_update, reset_state
 from suspension_sim.elasto import effective_arb_Nm_per_rad
 from suspension_sim.fileio import FileSafetyError
+from suspension_sim.jitcache import cached_njit
 from suspension_sim.kinematics import CornerKinematics
 from suspension_sim.mjcf import CORNERS, build_vehicle_xml, corner_infos, model_dir
 from suspension_sim.road import Road, RoadSpec, road_query
@@ -95,7 +95,7 @@ class Controls:
     brake_torque_Nm: float = 0.0
 
 
-@njit(cache=True)
+@cached_njit()
 def _vel_at(cvel: np.ndarray, ref: np.ndarray, body: int, p: np.ndarray, out: np.ndarray) -> None:
     """Linear velocity (world) of the point ``p`` fixed to ``body``."""
     w0, w1, w2 = cvel[body, 0], cvel[body, 1], cvel[body, 2]
@@ -105,7 +105,7 @@ def _vel_at(cvel: np.ndarray, ref: np.ndarray, body: int, p: np.ndarray, out: np
     out[2] = cvel[body, 5] + w0 * r1 - w1 * r0
 
 
-@njit(cache=True)
+@cached_njit()
 def _step_kernel(xpos, xmat, cvel, subtree_com, qpos, ten_length, ten_velocity, xfrc, qfrc, ctrl, frictionloss,
                  idx, cpar, vpar, tires, spin_local, dampers, slip_state, out, controls, chassis, mu,
                  grid, x0, y0, inv_dx, elev_z, elev_x0, elev_inv_dx, events, ccpar, ccstate):
@@ -271,7 +271,7 @@ def _step_kernel(xpos, xmat, cvel, subtree_com, qpos, ten_length, ten_velocity, 
     xfrc[chassis, 5] = q0 * f1 - q1 * f0 + react2
 
 
-@njit(cache=True)
+@cached_njit()
 def _damper(tables: np.ndarray, i: int, v: float) -> float:
     """Signed damper force from corner ``i``'s table (rows: velocity, force; NaN-padded)."""
     vel = tables[i, 0]
@@ -449,12 +449,12 @@ class Simulator:
     def set_controls(self, controls: Controls) -> None:
         """Apply driver inputs (held until changed); the rack follows the steering wheel."""
         v = self.vehicle
-        sw = float(np.clip(controls.steering_wheel_angle_rad, -v.steering.max_steering_wheel_angle_rad, v.steering.max_steering_wheel_angle_rad))
+        sw = _clip(controls.steering_wheel_angle_rad, -v.steering.max_steering_wheel_angle_rad, v.steering.max_steering_wheel_angle_rad)
         self.controls[0] = sw
-        self.controls[1] = float(np.clip(controls.drive_torque_Nm, -v.drivetrain.max_drive_torque_Nm, v.drivetrain.max_drive_torque_Nm))
-        self.controls[2] = float(np.clip(controls.brake_torque_Nm, 0.0, v.brakes.max_torque_Nm))
+        self.controls[1] = _clip(controls.drive_torque_Nm, -v.drivetrain.max_drive_torque_Nm, v.drivetrain.max_drive_torque_Nm)
+        self.controls[2] = _clip(controls.brake_torque_Nm, 0.0, v.brakes.max_torque_Nm)
         travel = v.steering.rack_travel_m
-        self.model.eq_data[self.steer_eq, 0] = float(np.clip(sw * self.rack_per_steering_wheel_rad, -travel, travel))
+        self.model.eq_data[self.steer_eq, 0] = _clip(sw * self.rack_per_steering_wheel_rad, -travel, travel)
 
     def step(self, n: int = 1) -> None:
         """Advance ``n`` physics steps of ``dt`` with the current controls."""
@@ -544,8 +544,8 @@ class Simulator:
 
     @property
     def yaw_rad(self) -> float:
-        w, x, y, z = self.data.qpos[3:7]
-        return float(np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z)))
+        w, x, y, z = self.data.qpos[3:7].tolist()  # Python floats: the same IEEE arithmetic, less overhead
+        return float(np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z)))  # numpy's atan2: math.atan2 differs in the last bit
 
     def sensor(self, name: str) -> np.ndarray:
         return self.data.sensor(name).data.copy()
@@ -558,6 +558,13 @@ class Simulator:
     @property
     def total_mass_kg(self) -> float:
         return float(self.model.body_subtreemass[self.chassis_id])
+
+
+def _clip(value: float, low: float, high: float) -> float:
+    """``float(np.clip(value, low, high))`` of one scalar without numpy's call overhead, bit for bit: NaN stays NaN
+    and a tie keeps ``value`` (``np.clip(-0.0, 0.0, 1.0)`` is ``-0.0``)."""
+    v = low if value < low else value
+    return float(high if v > high else v)
 
 
 def _body_inertia_tensor(model: mujoco.MjModel, body: int) -> np.ndarray:
