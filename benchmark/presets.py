@@ -111,7 +111,7 @@ PRESETS: dict[str, Preset] = {p.name: p for p in (
            vehicles=("city_car", "compact", "midsize_sedan", "sports_coupe"), fs_vehicles=("fs_car",), data_seeds=9,
            duration_s=None, seeds=3, budget=Budget(max_epochs=60, max_minutes=10.0, patience=8),
            split=SplitConfig(seed=0, test_fraction=1 / 3, val_fraction=1 / 3),
-           search_trials=6, search_budget=Budget(max_epochs=8, max_minutes=10.0, patience=8)),
+           search_trials=6, search_budget=Budget(max_epochs=6, max_minutes=10.0, patience=8)),
     Preset("paper", "the paper's protocol: every vehicle, 5 training seeds, full budgets",
            vehicles=None, fs_vehicles=("fs_car",), data_seeds=10, duration_s=None, seeds=5,
            budget=Budget(max_epochs=200, max_minutes=30.0, patience=12), split=SplitConfig(seed=0, test_fraction=0.2, val_fraction=0.1),

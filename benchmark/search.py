@@ -50,8 +50,10 @@ def _lr(trial: optuna.Trial) -> float:
 
 
 def lstm_space(trial: optuna.Trial) -> dict[str, Any]:
-    """Window (100-400 ms at 100 Hz), hidden units, learning rate."""
-    return {"window": trial.suggest_categorical("window", [10, 20, 40]), "hidden_size": trial.suggest_categorical("hidden_size", [32, 64]),
+    """Window (100-300 ms at 100 Hz), hidden units, learning rate. A 400 ms window costs 2.8x a 200 ms one per
+    training sample on one CPU thread (155 against 56 us at 64 units) and alone put the default run over its
+    15 minutes; on the default emergency data it scored 104.6 N on validation against 105.0 N at 100 ms."""
+    return {"window": trial.suggest_categorical("window", [10, 20, 30]), "hidden_size": trial.suggest_categorical("hidden_size", [32, 64]),
             "lr": _lr(trial)}
 
 
