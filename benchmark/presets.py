@@ -91,6 +91,7 @@ class Preset:
     variation: str = "production"  # the datasets' --variation level (suspension_sim.variation.LEVELS)
     search_trials: int = 0  # Optuna trials per learned estimator on validation (benchmark.search); 0: the configs' defaults
     search_budget: Budget | None = None  # training budget of one trial; None: ``budget``
+    search_runs_per_stratum: int | None = None  # a trial trains on this many training runs per (vehicle, scenario); None: all
     components: tuple[str, ...] | None = None  # the datasets' variation components (DataSpec.components); None: all of the level's
 
     def overrides_for(self, estimator: str) -> dict[str, Any]:
@@ -107,11 +108,12 @@ PRESETS: dict[str, Preset] = {p.name: p for p in (
            budget=Budget(max_epochs=1, max_minutes=2.0), split=SplitConfig(seed=0, test_fraction=0.34, val_fraction=0.34),
            workers=1, search_trials=2),
     Preset("default", "the README quick start: one group, four vehicles, 9 runs per (vehicle, scenario) at each manoeuvre's own length "
-           "split 3/3/3, epoch budgets with early stopping (patience 8 for every learned estimator), 6 search trials per learned estimator",
+           "split 3/3/3, epoch budgets with early stopping (patience 8 for every learned estimator), 6 search trials per learned estimator "
+           "(6 epochs on one training run per (vehicle, scenario), scored on every validation run)",
            vehicles=("city_car", "compact", "midsize_sedan", "sports_coupe"), fs_vehicles=("fs_car",), data_seeds=9,
            duration_s=None, seeds=3, budget=Budget(max_epochs=60, max_minutes=10.0, patience=8),
            split=SplitConfig(seed=0, test_fraction=1 / 3, val_fraction=1 / 3),
-           search_trials=6, search_budget=Budget(max_epochs=6, max_minutes=10.0, patience=8)),
+           search_trials=6, search_budget=Budget(max_epochs=6, max_minutes=10.0, patience=8), search_runs_per_stratum=1),
     Preset("paper", "the paper's protocol: every vehicle, 5 training seeds, full budgets",
            vehicles=None, fs_vehicles=("fs_car",), data_seeds=10, duration_s=None, seeds=5,
            budget=Budget(max_epochs=200, max_minutes=30.0, patience=12), split=SplitConfig(seed=0, test_fraction=0.2, val_fraction=0.1),

@@ -336,7 +336,7 @@ def select_configs(config: RunConfig, layout: res.Layout, frames: Frames, data: 
     trial_budget = config.preset.search_budget or config.preset.budget
     tasks = [hp.SearchTask(c.label, c.estimator, estimator_config(Candidate(c.label, c.estimator, c.title), config.preset,
                                                                    min(config.seeds), config.inputs, budget=trial_budget),
-                           dict(c.overrides), trials, config.preset.split.seed)
+                           dict(c.overrides), trials, config.preset.split.seed, config.preset.search_runs_per_stratum)
              for c in applicable if hp.searchable(c.estimator)]
     dataset, split, train, val = frames
 

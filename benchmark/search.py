@@ -6,8 +6,9 @@ one is one entry) gets ``trials`` Optuna trials (the preset's ``search_trials``,
 ``optuna.samplers.TPESampler`` (its first ``trials // 2`` trials at random, the rest by TPE; trials one
 after another, so the sequence is a pure function of the seed and the objective), fits on the training
 frames with early stopping on the validation frames under the trial budget (the preset's
-``search_budget``, fewer epochs than the final fits) and scores the validation RMSE (N, all wheels),
-the objective. The best trial's parameters are then the configuration of every training seed.
+``search_budget``, fewer epochs than the final fits; with the preset's ``search_runs_per_stratum`` on that
+many training runs of each (vehicle, scenario) only, :func:`trial_runs`) and scores the validation RMSE
+(N, all wheels, every validation run), the objective. The best trial's parameters are then the configuration of every training seed.
 
 :func:`select` runs on the training and validation frames only (here, or on workers that read those runs
 themselves): the test split is read after the selection and every fit (:func:`benchmark.run.run_scenario`). Each candidate's search is stored as JSON under
@@ -34,7 +35,7 @@ import pandas as pd
 import estimators
 from benchmark import metrics
 from benchmark import results as res
-from datagen.schema import TARGETS
+from datagen.schema import RUN_KEY, SCENARIO_KEY, TARGETS, VEHICLE_KEY
 
 SearchSpace = Callable[[optuna.Trial], dict[str, Any]]
 SEARCH_FORMAT = 1  # what a search record holds; in the fingerprint
@@ -105,6 +106,7 @@ class SearchTask:
     fixed: Mapping[str, Any]  # the candidate's own overrides (an ablation switch): they win over the space
     trials: int
     seed: int
+    runs_per_stratum: int | None = None  # trials train on this many training runs of each (vehicle, scenario); None: all
 
 
 def searchable(estimator: str) -> bool:
@@ -117,10 +119,23 @@ def validation_rmse(est: estimators.Estimator, val: pd.DataFrame) -> float:
     return float(metrics.rmse(val[list(TARGETS)].to_numpy(float), pred.mean))
 
 
+def trial_runs(train: pd.DataFrame, runs_per_stratum: int | None) -> pd.DataFrame:
+    """The training frames a trial fits on: with ``runs_per_stratum`` the first that many runs (by run id) of each
+    (vehicle, scenario) of ``train``, else all of them (a cheaper, lower-fidelity fit for ranking configurations)."""
+    if runs_per_stratum is None:
+        return train
+    if runs_per_stratum < 1:
+        raise ValueError(f"search: runs_per_stratum must be at least 1, got {runs_per_stratum}")
+    runs = train[[RUN_KEY, VEHICLE_KEY, SCENARIO_KEY]].drop_duplicates(RUN_KEY).sort_values(RUN_KEY)
+    keep = runs.groupby([VEHICLE_KEY, SCENARIO_KEY], sort=False).head(runs_per_stratum)[RUN_KEY]
+    return train[train[RUN_KEY].isin(set(keep))].reset_index(drop=True)
+
+
 def search(task: SearchTask, train: pd.DataFrame, val: pd.DataFrame, log: Callable[[str], None] = print) -> dict[str, Any]:
     """Run the trials of ``task`` on train/val frames; the record of the search (best params, every trial)."""
     space = SEARCH_SPACES[task.estimator]
     started = time.perf_counter()
+    train = trial_runs(train, task.runs_per_stratum)
 
     def objective(trial: optuna.Trial) -> float:
         params = space(trial)
@@ -145,7 +160,8 @@ def search(task: SearchTask, train: pd.DataFrame, val: pd.DataFrame, log: Callab
     best = min(done, key=lambda t: (t.value, t.number)) if done else None
     return {"format": SEARCH_FORMAT, "label": task.label, "estimator": task.estimator, "trials": task.trials, "seed": task.seed,
             "sampler": f"optuna {optuna.__version__} TPESampler(seed={task.seed}, n_startup_trials={max(1, task.trials // 2)})",
-            "objective": "validation RMSE (N), all wheels", "base_config": _jsonable(dict(task.base_config)),
+            "objective": "validation RMSE (N), all wheels", "trial_train_runs": int(train[RUN_KEY].nunique()),
+            "base_config": _jsonable(dict(task.base_config)),
             "fixed": _jsonable(dict(task.fixed)),
             "chosen": None if best is None else best.user_attrs["config"],
             "val_rmse_N": None if best is None else best.value, "best_trial": None if best is None else best.number,
@@ -211,7 +227,8 @@ def chosen_config(record: Mapping[str, Any] | None) -> dict[str, Any]:
 
 def summary(records: Mapping[str, Mapping[str, Any]]) -> dict[str, Any]:
     """The part of summary.json: per label the chosen config, its validation RMSE, trials, sampler (no history)."""
-    keep = ("estimator", "trials", "seed", "sampler", "objective", "chosen", "val_rmse_N", "best_trial", "elapsed_s", "skipped")
+    keep = ("estimator", "trials", "seed", "sampler", "objective", "trial_train_runs", "chosen", "val_rmse_N", "best_trial", "elapsed_s",
+            "skipped")
     return {label: {k: r[k] for k in keep if k in r} for label, r in records.items()}
 
 

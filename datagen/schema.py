@@ -29,6 +29,7 @@ KINDS = ("key", "sensor", "sensor_clean", "truth", "state")
 # The key columns rows are looked up by: defined here once, checked to be key columns of the schema below.
 RUN_KEY = "run_id"
 VEHICLE_KEY = "vehicle"
+SCENARIO_KEY = "scenario"
 TIME_KEY = "time_s"
 RAW_RATE_HZ = 1.0 / TIMESTEP_S  # the simulator's step rate
 
@@ -101,7 +102,7 @@ def _build() -> tuple[tuple[Column, ...], dict[str, str]]:
 
     key(RUN_KEY, "string", "", "run identifier <group>/<scenario>/<vehicle>/<seed>")
     key(VEHICLE_KEY, "string", "", "vehicle name")
-    key("scenario", "string", "", "scenario name")
+    key(SCENARIO_KEY, "string", "", "scenario name")
     key("group", "string", "", "scenario group")
     key("seed", "int64", "", "run seed")
     key("time", "float64", "s", "time since the start of the manoeuvre")
@@ -148,8 +149,8 @@ COLUMNS, _CLEAN = _build()
 _BY_NAME = {c.name: c for c in COLUMNS}
 COLUMN_NAMES = tuple(c.name for c in COLUMNS)
 KEYS = tuple(c.name for c in COLUMNS if c.kind == "key")
-if not {RUN_KEY, VEHICLE_KEY, TIME_KEY} <= set(KEYS):
-    raise AssertionError(f"schema: RUN_KEY, VEHICLE_KEY and TIME_KEY must be key columns, got {KEYS}")
+if not {RUN_KEY, VEHICLE_KEY, SCENARIO_KEY, TIME_KEY} <= set(KEYS):
+    raise AssertionError(f"schema: RUN_KEY, VEHICLE_KEY, SCENARIO_KEY and TIME_KEY must be key columns, got {KEYS}")
 SENSORS = tuple(c.name for c in COLUMNS if c.kind == "sensor")
 TARGETS = tuple(f"{c}_fz_N" for c in CORNERS)
 # The paper's input vector x per corner, in a fixed order (noisy channels; clean_name() for twins).

@@ -116,3 +116,17 @@ def test_no_load_cell_lists_the_estimators_that_need_it_as_not_applicable(tmp_pa
     assert set(table.estimator) == {"static", "static+conformal", "static+scaled"}  # the floor and its calibrated intervals
     report = (tmp_path / "out" / "report.md").read_text()
     assert "| SLLM | n/a |" in report and "SLLM: n/a (sllm: not applicable with inputs 'no-load-cell'" in report
+
+
+def test_trials_train_on_the_first_runs_of_each_stratum():
+    """``runs_per_stratum``: the trial's training frames hold that many whole runs (by run id) of every (vehicle,
+    scenario), with all their rows; None keeps every run; fewer than one is refused."""
+    runs = [(v, s, k) for v in ("compact", "city_car") for s in ("fishhook", "sine_with_dwell") for k in (4, 1, 7)]
+    train = pd.DataFrame([{"run_id": f"emergency/{s}/{v}/{k}", "vehicle": v, "scenario": s, "time_s": t}
+                          for v, s, k in runs for t in (0.0, 0.01, 0.02)])
+    one = hp.trial_runs(train, 1)
+    assert sorted(one["run_id"].unique()) == sorted(f"emergency/{s}/{v}/1" for v in ("compact", "city_car")
+                                                    for s in ("fishhook", "sine_with_dwell"))
+    assert len(one) == 4 * 3 and hp.trial_runs(train, 2)["run_id"].nunique() == 8 and hp.trial_runs(train, None) is train
+    with pytest.raises(ValueError, match="runs_per_stratum must be at least 1"):
+        hp.trial_runs(train, 0)
