@@ -368,8 +368,7 @@ class SearchJob:
 
 
 def _search_job(job: SearchJob) -> tuple[dict[str, Any], list[str]]:
-    _worker_init()
-    _register(job.task.estimator, job.origin)
+    _in_worker(job.dataset, job.task.estimator, job.origin)
     train, val = _frames(job.dataset, job.split, ("train", "val"))
     lines: list[str] = []
     return hp.search(job.task, train, val, lines.append), lines
@@ -678,13 +677,27 @@ def _parallel_map(fn: Callable[[T], Any], tasks: list[T], config: RunConfig, dis
 
 
 def _fit_job(task: PairTask) -> tuple[Fitted, list[str]]:
-    _worker_init()
+    _in_worker(task.dataset, task.cand.estimator, task.origin)
     return fit_pair(task)
 
 
 def _score_job(task: ScoreTask) -> tuple[pd.DataFrame, Pair, list[str]]:
-    _worker_init()
+    _in_worker(task.pair.dataset, task.pair.cand.estimator, task.pair.origin)
     return score_pair(task)
+
+
+_VEHICLES_READY: set[tuple[str, str]] = set()  # datasets whose vehicles this process has registered
+
+
+def _in_worker(dataset: Dataset, name: str, origin: str) -> None:
+    """A worker's set-up for a task: one torch thread, the dataset's vehicles loadable by name with the parameters
+    stored in its runs (as :func:`run_scenario` made them in the parent), the estimator registered."""
+    _worker_init()
+    key = (str(dataset.root), dataset.content_hash)
+    if key not in _VEHICLES_READY:
+        register_vehicles(dataset, lambda line: None)
+        _VEHICLES_READY.add(key)
+    _register(name, origin)
 
 
 def _fit_pairs(tasks: list[PairTask], config: RunConfig, display: Display,
