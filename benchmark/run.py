@@ -228,7 +228,7 @@ def run_scenario(config: RunConfig, scenario: BenchScenario, layout: res.Layout,
     base = {"dataset": dataset.content_hash, "scenario": scenario.name, "split": _sha256(split.to_dict()), "pair_format": PAIR_FORMAT}
     phase_s = {"dataset": time.perf_counter() - started}
     candidates, not_applicable, chosen = select_configs(config, layout, (dataset, parts_of_split, train, val), base,
-                                                        lambda line: display.log(f"[{scenario.name}] {line}"), display)
+                                                        _tagged(display, scenario))
     done: dict[tuple[str, int], tuple[pd.DataFrame, Pair]] = {}
     tasks: list[PairTask] = []
     for cand in candidates:
@@ -317,8 +317,8 @@ def estimator_config(cand: Candidate, preset: Preset, seed: int, inputs: str = "
 Frames = tuple[Dataset, tuple[tuple[str, ...], tuple[str, ...], tuple[str, ...]], pd.DataFrame | None, pd.DataFrame | None]
 
 
-def select_configs(config: RunConfig, layout: res.Layout, frames: Frames, data: dict[str, Any], log: Callable[[str], None],
-                   display: Display) -> tuple[tuple[Candidate, ...], dict[str, str], dict[str, dict[str, Any]]]:
+def select_configs(config: RunConfig, layout: res.Layout, frames: Frames, data: dict[str, Any],
+                   log: Callable[[str], None]) -> tuple[tuple[Candidate, ...], dict[str, str], dict[str, dict[str, Any]]]:
     """The selection phase, on training and validation frames only: the candidates applicable to the input set, the
     reason of each one that is not, and the search record of each searched candidate (:func:`benchmark.search.select`).
     ``frames`` is the dataset, the split's run ids and, for a search here, the train and validation frames (a search on
@@ -345,7 +345,7 @@ def select_configs(config: RunConfig, layout: res.Layout, frames: Frames, data: 
             yield from ((task, hp.search(task, train, val, log)) for task in pending)
             return
         jobs = [SearchJob(task, dataset, split, _origin(task.estimator)) for task in pending]
-        for job, (record, lines) in _parallel_map(_search_job, jobs, config, display, f"searching {len(jobs)} estimators"):
+        for job, (record, lines) in _parallel_map(_search_job, jobs, config, log, f"searching {len(jobs)} estimators"):
             for line in lines:
                 log(line)
             yield job.task, record
@@ -649,7 +649,7 @@ def training_workers(config: RunConfig) -> int:
 T = TypeVar("T")
 
 
-def _parallel_map(fn: Callable[[T], Any], tasks: list[T], config: RunConfig, display: Display, what: str) -> Iterator[tuple[T, Any]]:
+def _parallel_map(fn: Callable[[T], Any], tasks: list[T], config: RunConfig, log: Callable[[str], None], what: str) -> Iterator[tuple[T, Any]]:
     """``(task, fn(task))`` on the workers (local processes, or Ray tasks), the costliest tasks started first, in the
     order they finish; the first failure cancels the rest and is raised."""
     if not tasks:
@@ -657,9 +657,8 @@ def _parallel_map(fn: Callable[[T], Any], tasks: list[T], config: RunConfig, dis
     order = sorted(range(len(tasks)), key=lambda i: (-getattr(tasks[i], "cost", 1.0), i))
     queued = [tasks[i] for i in order]
     workers = config.workers or (None if config.executor == "ray" else training_workers(config))
-    display.log(f"[{config.scenarios[0].name if len(config.scenarios) == 1 else 'bench'}] {what} on "
-                + (f"{min(workers or 1, len(tasks))} local processes" if config.executor == "process" else
-                   f"Ray ({config.ray_address or 'local'}{'' if workers is None else f', {workers} at a time'})"))
+    log(f"{what} on " + (f"{min(workers or 1, len(tasks))} local processes" if config.executor == "process" else
+                         f"Ray ({config.ray_address or 'local'}{'' if workers is None else f', {workers} at a time'})"))
     if config.executor == "ray":
         import ray
 
@@ -674,6 +673,10 @@ def _parallel_map(fn: Callable[[T], Any], tasks: list[T], config: RunConfig, dis
             yield task, outcome
     finally:
         runner.close()
+
+
+def _tagged(display: Display, scenario: BenchScenario) -> Callable[[str], None]:
+    return lambda line: display.log(f"[{scenario.name}] {line}")
 
 
 def _fit_job(task: PairTask) -> tuple[Fitted, list[str]]:
@@ -703,6 +706,8 @@ def _in_worker(dataset: Dataset, name: str, origin: str) -> None:
 def _fit_pairs(tasks: list[PairTask], config: RunConfig, display: Display,
                data: tuple[pd.DataFrame | None, pd.DataFrame | None]) -> Iterator[tuple[tuple[str, int], Fitted]]:
     """Train every pair (here one after another, or on the workers); ``((label, seed), Fitted)`` as they finish."""
+    if not tasks:
+        return
     if not _parallel(config):
         for task in tasks:
             fitted, lines = fit_pair(task, data, display)  # type: ignore[arg-type]
@@ -710,7 +715,8 @@ def _fit_pairs(tasks: list[PairTask], config: RunConfig, display: Display,
                 display.log(line)
             yield (task.cand.label, task.seed), fitted
         return
-    for task, (fitted, lines) in _parallel_map(_fit_job, tasks, config, display, f"training {len(tasks)} pairs"):
+    for task, (fitted, lines) in _parallel_map(_fit_job, tasks, config, _tagged(display, tasks[0].scenario),
+                                                 f"training {len(tasks)} pairs"):
         for line in lines:
             display.log(line)
         yield (task.cand.label, task.seed), fitted
@@ -719,8 +725,10 @@ def _fit_pairs(tasks: list[PairTask], config: RunConfig, display: Display,
 def _score_pairs(tasks: list[ScoreTask], config: RunConfig, display: Display,
                  data: tuple[pd.DataFrame | None, pd.DataFrame]) -> Iterator[tuple[ScoreTask, tuple[pd.DataFrame, Pair]]]:
     """Score every trained pair on the test split (here, or on the workers); ``(task, (rows, timing))`` as they finish."""
+    if not tasks:
+        return
     runner = (((task, score_pair(task, data)) for task in tasks) if not _parallel(config) else
-              _parallel_map(_score_job, tasks, config, display, f"scoring {len(tasks)} pairs"))
+              _parallel_map(_score_job, tasks, config, _tagged(display, tasks[0].pair.scenario), f"scoring {len(tasks)} pairs"))
     for task, (table, pair, lines) in runner:
         for line in lines:
             display.log(line)
