@@ -47,6 +47,7 @@ from suspension_sim.provenance import versions
 PERF_SCENARIO = "emergency"
 GENERATION_DURATIONS_S = (20.0, 5.0)  # run lengths of the efficiency figures (issue 17: >= 0.8 and >= 0.6)
 SCALING_WORKERS = 2
+SCALING_SEEDS = 3  # the scaling job: 3 seeds of every manoeuvre per vehicle, so a worker's start-up (imports, numba's cache) is spread over its runs as in a dataset
 RSS_SAMPLE_S = 0.005
 _PAGE = os.sysconf("SC_PAGE_SIZE")
 
@@ -135,15 +136,19 @@ def measure_generation(vehicles: tuple[str, ...], log: Callable[[str], None], du
         efficiency = generation_efficiency(tp.result, rates)
         runs[f"{duration:g}"] = {**tp.to_dict(), "duration_s": duration, "efficiency": None if math.isnan(efficiency) else efficiency}
     longest = max(durations_s)
-    one = runs[f"{longest:g}"]["sim_s_per_wall_s"]
-    log(f"timing dataset generation on {workers} processes ({longest:g} s runs)")
-    pool = measure_throughput(PERF_SCENARIO, vehicles=selection, seeds=1, workers=workers, duration_s=longest)
-    scaling: dict[str, Any] = {"workers": workers, "duration_s": longest, "one_worker_sim_s_per_wall_s": one,
+    job = {"vehicles": selection, "seeds": SCALING_SEEDS, "duration_s": longest}
+    log(f"timing dataset generation on 1 worker ({SCALING_SEEDS} seeds, {longest:g} s runs)")
+    single = measure_throughput(PERF_SCENARIO, workers=1, **job)
+    one = single.sim_s_per_wall_s
+    log(f"timing dataset generation on {workers} processes ({SCALING_SEEDS} seeds, {longest:g} s runs)")
+    pool = measure_throughput(PERF_SCENARIO, workers=workers, **job)
+    scaling: dict[str, Any] = {"workers": workers, "duration_s": longest, "seeds": SCALING_SEEDS,
+                               "one_worker_sim_s_per_wall_s": one, "one_worker": single.to_dict(),
                                "process": {**pool.to_dict(), "speedup": pool.sim_s_per_wall_s / one}}
-    log(f"timing dataset generation on {workers} Ray workers ({longest:g} s runs)")
+    log(f"timing dataset generation on {workers} Ray workers ({SCALING_SEEDS} seeds, {longest:g} s runs)")
     try:
         with ray_session(None, workers):
-            ray = measure_throughput(PERF_SCENARIO, vehicles=selection, seeds=1, workers=workers, executor="ray", duration_s=longest)
+            ray = measure_throughput(PERF_SCENARIO, workers=workers, executor="ray", **job)
         scaling["ray"] = {**ray.to_dict(), "speedup": ray.sim_s_per_wall_s / one}
     except GenerateError as exc:  # no ray extra, or Ray cannot start here
         scaling["ray"] = {"error": str(exc)}
@@ -172,6 +177,8 @@ def tables(result: dict[str, Any]) -> list[Table]:
                       "steps per CPU-s / 1000)")
     rows = [(f"{d} s", r, "-" if r["efficiency"] is None else f"{r['efficiency']:.2f}", "") for d, r in g["runs"].items()]
     sc = g["scaling"]
+    if "one_worker" in sc:
+        rows.append((f"{sc['duration_s']:g} s, scaling job", sc["one_worker"], "", "1.00x"))
     rows += [(f"{sc['duration_s']:g} s, {kind}", sc[kind], "", f"{sc[kind]['speedup']:.2f}x") for kind in ("process", "ray")
              if "speedup" in sc.get(kind, {})]
     for label, r, eff, speedup in rows:

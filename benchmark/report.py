@@ -709,6 +709,9 @@ def markdown(ctx: Context, preset: str, split: str, seeds: Sequence[int], result
         lines.append(f"- {s['scenario']['title']}: dataset `{d['config_hash']}` (content SHA-256 `{d['content_hash'][:16]}`, "
                      f"{d['runs']} runs); {c['train']} train, {c['val']} val, {c['test']} test runs "
                      f"({c['train_samples']} training, {c['test_samples']} test samples)")
+        if c.get("test_vehicles"):
+            lines.append(f"  - held out: test vehicles {', '.join(c['test_vehicles'])}; validation "
+                         + (f"vehicles {', '.join(c['val_vehicles'])}" if c.get("val_vehicles") else "by seed of the training vehicles"))
         spun = s.get("spun_runs")
         if spun and spun["count"]:
             lines.append(f"  - {spun['count']} runs spun out (body slip beyond 30 deg), "

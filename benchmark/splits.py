@@ -8,9 +8,12 @@
   training. A seed fixes the road realisation and the
   scenario's random parameters, so on a full grid (every stratum has every seed) this holds out
   whole seeds: the validation and test runs drive roads no training run has seen.
-* ``unseen-vehicle``: held-out vehicles. Every run of a test vehicle is in the test split and no
-  test vehicle appears in training or validation; validation takes the training vehicles' runs
-  with the validation seeds.
+* ``unseen-vehicle``: held-out vehicles. Every run of a test vehicle is in the test split, every
+  run of a validation vehicle in validation, and neither appears in training: selection, early
+  stopping and calibration see a car no fit has seen, as the test does (validation and test are
+  exchangeable by vehicle). ``round(val_fraction n)`` (at least 1) of the vehicles left after the
+  test vehicles validate, as long as one is left to train on; with fewer than 3 vehicles
+  validation takes the training vehicles' runs with the validation seeds instead.
 
 Membership is a pure function of the run list and :class:`SplitConfig` (its ``seed`` draws the
 held-out seeds and vehicles).
@@ -41,6 +44,7 @@ class SplitConfig:
     test_fraction: float = 0.2
     val_fraction: float = 0.2
     test_vehicles: tuple[str, ...] = ()  # unseen-vehicle: these, else drawn with test_fraction
+    val_vehicles: tuple[str, ...] = ()  # unseen-vehicle: these, else drawn with val_fraction
 
 
 @dataclass(frozen=True)
@@ -54,13 +58,14 @@ class Split:
     val_seeds: tuple[int, ...]
     test_seeds: tuple[int, ...]
     test_vehicles: tuple[str, ...]
+    val_vehicles: tuple[str, ...] = ()
 
     def part(self, name: str) -> tuple[str, ...]:
         return {"train": self.train, "val": self.val, "test": self.test}[name]
 
     def to_dict(self) -> dict[str, Any]:
         return {"kind": self.kind, "val_seeds": list(self.val_seeds), "test_seeds": list(self.test_seeds),
-                "test_vehicles": list(self.test_vehicles), **{p: list(self.part(p)) for p in PARTS}}
+                "test_vehicles": list(self.test_vehicles), "val_vehicles": list(self.val_vehicles), **{p: list(self.part(p)) for p in PARTS}}
 
 
 def check_kind(kind: str) -> str:
@@ -80,19 +85,27 @@ def make_split(runs: pd.DataFrame, kind: str, config: SplitConfig) -> Split:
         test_seeds = tuple(sorted({int(k) for k in runs["seed"][part == "test"]}))
         val_seeds = tuple(sorted({int(k) for k in runs["seed"][part == "val"]}))
         test_vehicles: tuple[str, ...] = ()
+        val_vehicles: tuple[str, ...] = ()
     else:
         if len(vehicles) < 2:
             raise SplitError(f"split 'unseen-vehicle' needs at least 2 vehicles; the dataset has {vehicles}")
         test_vehicles = _test_vehicles(vehicles, config, rng)
-        val_seeds = _held_out(seeds, config, rng)[1] if len(seeds) >= 2 else ()
+        val_vehicles = _val_vehicles(len(vehicles), [v for v in vehicles if v not in test_vehicles], config, rng)
         test_seeds = ()
-        is_test = runs["vehicle"].isin(test_vehicles)
-        part = np.where(is_test, "test", np.where(runs["seed"].isin(val_seeds), "val", "train"))
+        vehicle = runs["vehicle"].astype(str)
+        if val_vehicles or config.val_fraction <= 0:
+            val_seeds: tuple[int, ...] = ()
+            is_val = vehicle.isin(val_vehicles)
+        else:
+            val_seeds = _held_out(seeds, config, rng)[1] if len(seeds) >= 2 else ()
+            is_val = runs["seed"].isin(val_seeds)
+        part = np.where(vehicle.isin(test_vehicles), "test", np.where(is_val, "val", "train"))
     ids = runs["run_id"].astype(str).to_numpy()
     members = {p: tuple(sorted(ids[part == p])) for p in PARTS}
     if not members["train"] or not members["test"]:
         raise SplitError(f"split '{kind}' left the train or test part empty ({len(ids)} runs)")
-    return Split(kind, members["train"], members["val"], members["test"], tuple(val_seeds), tuple(test_seeds), test_vehicles)
+    return Split(kind, members["train"], members["val"], members["test"], tuple(val_seeds), tuple(test_seeds), test_vehicles,
+                 val_vehicles)
 
 
 def _stratified(runs: pd.DataFrame, config: SplitConfig, rng: np.random.Generator) -> np.ndarray:
@@ -135,3 +148,18 @@ def _test_vehicles(vehicles: Sequence[str], config: SplitConfig, rng: np.random.
     n = len(vehicles)
     n_test = min(n - 1, max(1, round(config.test_fraction * n)))
     return tuple(sorted(vehicles[i] for i in rng.permutation(n)[:n_test]))
+
+
+def _val_vehicles(n: int, rest: Sequence[str], config: SplitConfig, rng: np.random.Generator) -> tuple[str, ...]:
+    """The validation vehicles among the ``rest`` left after the test vehicles, of ``n`` (module docstring); () to validate by seed."""
+    if config.val_vehicles:
+        bad = [v for v in config.val_vehicles if v not in rest]
+        if bad:
+            raise SplitError(f"validation vehicle '{bad[0]}' is not a training vehicle of the dataset; valid: {', '.join(rest)}")
+        if len(set(config.val_vehicles)) >= len(rest):
+            raise SplitError("split 'unseen-vehicle': the test and validation vehicles leave none for training")
+        return tuple(sorted(config.val_vehicles))
+    if config.val_fraction <= 0 or len(rest) < 2:
+        return ()
+    n_val = min(len(rest) - 1, max(1, round(config.val_fraction * n)))
+    return tuple(sorted(rest[i] for i in rng.permutation(len(rest))[:n_val]))

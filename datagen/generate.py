@@ -35,6 +35,8 @@ spawned processes and passed to Ray workers), so ``--workers N`` uses N cores. O
 from __future__ import annotations
 
 import contextlib
+import ctypes
+import functools
 import hashlib
 import json
 import math
@@ -42,6 +44,8 @@ import multiprocessing
 import os
 import resource
 import shutil
+import signal
+import sys
 import tempfile
 import time
 from collections.abc import Callable, Iterator
@@ -404,14 +408,29 @@ def _single_threaded_env() -> Iterator[None]:
                 os.environ[k] = v
 
 
+_PR_SET_PDEATHSIG = 1  # prctl(2) option: the signal this process gets when its parent dies
+
+
+def _start_worker(parent_pid: int, initializer: Callable[[], None] | None) -> None:
+    """A pool worker's first act: on Linux, ask for SIGTERM when the parent process dies (a killed ``bench run`` or
+    ``generate`` takes its workers with it instead of leaving them on their task), then ``initializer``."""
+    if sys.platform.startswith("linux"):
+        ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
+        if os.getppid() != parent_pid:  # the parent died before the request took effect
+            os._exit(1)
+    if initializer is not None:
+        initializer()
+
+
 def process_map(fn: Callable[[T], Any], tasks: list[T], workers: int, order: Callable[[T], Any],
                 initializer: Callable[[], None] | None = None) -> Iterator[tuple[T, Any]]:
     """``(task, fn(task) or the exception it raised)`` as a local process pool finishes them ('spawn': no
-    inherited state, safe with threads and MuJoCo; single-threaded workers), tasks that finish together in
-    ``order``; the ones not started are cancelled if the caller stops early."""
+    inherited state, safe with threads and MuJoCo; single-threaded workers that end with this process), tasks
+    that finish together in ``order``; the ones not started are cancelled if the caller stops early."""
     context = multiprocessing.get_context("spawn")
+    start = functools.partial(_start_worker, os.getpid(), initializer)
     with _single_threaded_env(), ProcessPoolExecutor(max_workers=min(workers, len(tasks)), mp_context=context,
-                                                     initializer=initializer) as pool:
+                                                     initializer=start) as pool:
         futures = {pool.submit(fn, t): t for t in tasks}
         try:
             pending = set(futures)

@@ -68,6 +68,33 @@ def test_unseen_vehicle_split_shares_no_vehicle() -> None:
     assert len(split.test) == 2 * 5  # every run of the test vehicle
 
 
+def test_unseen_vehicle_split_validates_on_a_vehicle_no_fit_has_seen() -> None:
+    """Validation and test are exchangeable by vehicle: each holds whole vehicles, training has neither."""
+    split = make_split(RUNS, "unseen-vehicle", SplitConfig(seed=1, test_fraction=0.25, val_fraction=0.25))
+    by_id = RUNS.set_index("run_id")
+    vehicles = {p: set(by_id.loc[list(split.part(p)), "vehicle"]) for p in ("train", "val", "test")}
+    assert vehicles["val"] == set(split.val_vehicles) and len(vehicles["val"]) == 1
+    assert not vehicles["val"] & vehicles["test"] and not vehicles["train"] & (vehicles["val"] | vehicles["test"])
+    assert len(split.val) == 2 * 5 and len(split.train) == 2 * 2 * 5 and split.val_seeds == ()
+    named = make_split(RUNS, "unseen-vehicle", SplitConfig(test_vehicles=("pickup",), val_vehicles=("city_car",)))
+    assert named.val_vehicles == ("city_car",) and named.test_vehicles == ("pickup",)
+    assert make_split(RUNS, "unseen-vehicle", SplitConfig(seed=1, val_fraction=0.0)).val == ()
+    with pytest.raises(SplitError, match="validation vehicle 'pickup' is not a training vehicle"):
+        make_split(RUNS, "unseen-vehicle", SplitConfig(test_vehicles=("pickup",), val_vehicles=("pickup",)))
+    with pytest.raises(SplitError, match="leave none for training"):
+        make_split(RUNS, "unseen-vehicle", SplitConfig(test_vehicles=("pickup",), val_vehicles=("city_car", "compact", "minivan")))
+
+
+def test_unseen_vehicle_split_of_two_vehicles_validates_by_seed() -> None:
+    """Two vehicles leave none to validate on: the training vehicle's validation seeds validate instead."""
+    runs = _runs(["city_car", "compact"], ["a"], 6)
+    split = make_split(runs, "unseen-vehicle", SplitConfig(seed=0, test_fraction=0.5, val_fraction=1 / 3))
+    by_id = runs.set_index("run_id")
+    assert split.val_vehicles == () and len(split.val_seeds) == 2 and len(split.test) == 6
+    assert set(by_id.loc[list(split.val), "vehicle"]) == set(by_id.loc[list(split.train), "vehicle"])
+    assert set(by_id.loc[list(split.val), "seed"]) == set(split.val_seeds)
+
+
 def test_named_test_vehicles_and_reproducibility() -> None:
     config = SplitConfig(seed=7, test_vehicles=("pickup",))
     a, b = make_split(RUNS, "unseen-vehicle", config), make_split(RUNS, "unseen-vehicle", config)
