@@ -64,8 +64,10 @@ class Split:
         return {"train": self.train, "val": self.val, "test": self.test}[name]
 
     def to_dict(self) -> dict[str, Any]:
+        """The record (``splits.json``, and hashed into every pair's fingerprint); ``val_vehicles`` only where validation holds out vehicles."""
         return {"kind": self.kind, "val_seeds": list(self.val_seeds), "test_seeds": list(self.test_seeds),
-                "test_vehicles": list(self.test_vehicles), "val_vehicles": list(self.val_vehicles), **{p: list(self.part(p)) for p in PARTS}}
+                "test_vehicles": list(self.test_vehicles), **({"val_vehicles": list(self.val_vehicles)} if self.val_vehicles else {}),
+                **{p: list(self.part(p)) for p in PARTS}}
 
 
 def check_kind(kind: str) -> str:

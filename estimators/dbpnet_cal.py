@@ -22,6 +22,13 @@ term of DBPnet on the means, ``+ w_p ||mu - f||^2``, and KL(Q || P) / |D| per mi
   is Gamma-distributed). ``nu`` is fixed by the config (default 5), not learned, and must exceed 2
   so that the noise variance ``sigma_a^2 = nu / (nu - 2) s^2`` exists.
 
+Training clips every mini-batch's gradient to the norm ``clip_norm`` (default 1.0; None: off) before
+Adam's step. Where the learned scale s is near its floor, one large error gives a gradient of
+(y - mu)^2 / s^2, thousands of times the usual: on the default normal data, unclipped, the training
+loss jumped from -8.9 to 9.7e5 within one epoch on all three seeds and never recovered, and early
+stopping kept the epoch-3-to-5 models (a 136 N seed). Clipped, the same fit (seed 2) trains on without a jump and its
+best validation RMSE falls from 84.0 to 76.5 N in 14 epochs.
+
 Predictive distribution: the mixture over the S weight / NS-Dropout draws of the noise distribution
 around mu_s, ``mean = (1/S) sum_s mu_s``, ``var = (1/S) sum_s (mu_s - mean)^2 + (1/S) sum_s sigma_a,s^2``
 (epistemic + aleatoric, sigma_a^2 the noise *variance* above, for the t ``nu / (nu - 2) s^2``). It is
@@ -83,6 +90,7 @@ class DBPnetCalConfig(DBPnetConfig):
     nu: float = 5.0  # degrees of freedom of the student-t likelihood, fixed, > 2 (the noise variance nu / (nu - 2) s^2)
     min_log_var: float = -9.0  # smooth floor of log s^2 (standardised): s >= 0.011 target std
     calibrate: bool = True  # variance scaling on the calibration half of the validation runs
+    clip_norm: float | None = 1.0  # largest gradient norm of a mini-batch step (None: no clipping), module docstring
 
 
 @dataclass(frozen=True)
@@ -172,6 +180,8 @@ class DBPnetCal(DBPnet):
             raise ValueError(f"{self.name}: unknown likelihood '{self.config.likelihood}'; valid: {', '.join(LIKELIHOODS)}")
         if not self.config.nu > 2.0:
             raise ValueError(f"{self.name}: nu must exceed 2 (the Student-t's variance exists only then), got {self.config.nu}")
+        if self.config.clip_norm is not None and not self.config.clip_norm > 0.0:
+            raise ValueError(f"{self.name}: clip_norm must be positive or None, got {self.config.clip_norm}")
 
     def _build(self, n_in: int) -> nn.Module:
         return DBPnetNetwork(n_in, self.config, n_out=8)
@@ -192,6 +202,10 @@ class DBPnetCal(DBPnet):
         if batch.f is not None:
             loss = loss + c.w_p * squared_error(mu, batch.f)
         return loss
+
+    def _before_step(self) -> None:
+        if self.config.clip_norm is not None:
+            nn.utils.clip_grad_norm_(self.net_.parameters(), self.config.clip_norm)
 
     def _std(self, out: torch.Tensor) -> torch.Tensor:
         """Epistemic + aleatoric std from the moment points (also without Bayesian weights)."""

@@ -256,6 +256,7 @@ class PhysicsInformedEstimator(Estimator):
                 loss = per_row.mean() + self._regulariser(n)
                 optimiser.zero_grad(set_to_none=True)
                 loss.backward()
+                self._before_step()
                 optimiser.step()
                 total += float(loss.detach()) * len(idx)
                 rows += len(idx)
@@ -277,6 +278,9 @@ class PhysicsInformedEstimator(Estimator):
 
     def _on_built(self, data: dict[str, torch.Tensor | None]) -> None:
         """Hook after the network exists (A-PINN sets up its sampler here)."""
+
+    def _before_step(self) -> None:
+        """Hook between a mini-batch's backward pass and the optimiser step (DBPnet-Cal clips the gradient here)."""
 
     def _tensors(self, inputs: Inputs, f: np.ndarray | None) -> dict[str, torch.Tensor | None]:
         dev = self.device()

@@ -209,3 +209,25 @@ def test_a_fitted_student_t_head_serves_the_t_variance_batch_and_online(fit_simu
     server = other.online()
     online_std = np.stack([server.update(row)[1] for row in frames.to_dict("records")])
     np.testing.assert_allclose(online_std, pred3.std, rtol=1e-5, atol=1e-6)
+
+
+class _NormRecording(DBPnetCal):
+    """DBPnet-Cal that records the gradient norm each optimiser step sees (after its clipping)."""
+
+    def _before_step(self) -> None:
+        super()._before_step()
+        grads = [p.grad for p in self.net_.parameters() if p.grad is not None]
+        norm = torch.linalg.vector_norm(torch.stack([torch.linalg.vector_norm(g) for g in grads]))
+        self.__dict__.setdefault("norms_", []).append(float(norm))
+
+
+def test_every_step_sees_a_gradient_no_longer_than_clip_norm(fit_simulated, small_frames):
+    """``clip_norm`` bounds the gradient of every mini-batch step (the NLL's steps where the learned noise is tiny
+    and the error large are what blew DBPnet-Cal up on normal driving); without it the same fit takes longer steps."""
+    train, val = small_frames
+    norms = {clip: fit_simulated(_NormRecording, train, val, clip_norm=clip, **FAST_CAL).norms_ for clip in (None, 0.05)}
+    assert len(norms[None]) == len(norms[0.05]) > 0
+    assert max(norms[0.05]) <= 0.05 * (1 + 1e-5)
+    assert max(norms[None]) > 0.05
+    with pytest.raises(ValueError, match="clip_norm must be positive"):
+        DBPnetCal(clip_norm=0.0)
