@@ -169,10 +169,12 @@ def search(task: SearchTask, train: pd.DataFrame, val: pd.DataFrame, log: Callab
 
 
 def fingerprint(task: SearchTask, data: Mapping[str, Any]) -> str:
-    """SHA-256 of what a search depends on: ``data`` (dataset, split), the task and the source of its space."""
+    """SHA-256 of what a search depends on: ``data`` (dataset, split), the task, the whole config its trials start from
+    (the estimator's defaults under the task's overrides: a changed default searches again) and the source of its space."""
     space = inspect.getsource(SEARCH_SPACES[task.estimator]) + inspect.getsource(_widths) + inspect.getsource(_lr)
+    start = estimators.create(task.estimator, **{**task.base_config, **task.fixed}).config
     blob = {**data, "format": SEARCH_FORMAT, "task": _jsonable(dataclasses.asdict(task)), "space": space,
-            "optuna": optuna.__version__}
+            "start_config": _jsonable(dataclasses.asdict(start)), "optuna": optuna.__version__}
     return hashlib.sha256(json.dumps(blob, sort_keys=True, default=str).encode()).hexdigest()
 
 

@@ -130,3 +130,16 @@ def test_trials_train_on_the_first_runs_of_each_stratum():
     assert len(one) == 4 * 3 and hp.trial_runs(train, 2)["run_id"].nunique() == 8 and hp.trial_runs(train, None) is train
     with pytest.raises(ValueError, match="runs_per_stratum must be at least 1"):
         hp.trial_runs(train, 0)
+
+
+def test_a_changed_config_default_searches_again(monkeypatch: pytest.MonkeyPatch):
+    """The search record's fingerprint covers the whole config its trials start from, defaults included: a default
+    that changes (DBPnet-Cal's gradient clipping, say) makes a rerun search again instead of keeping the old choice."""
+    task = hp.SearchTask("dbpnet-cal", "dbpnet-cal", TRIAL, {}, trials=3, seed=0)
+    data = {"dataset": "d", "split": "s"}
+    before = hp.fingerprint(task, data)
+    assert hp.fingerprint(task, data) == before
+    cls = estimators.get("dbpnet-cal").config_class
+    changed = dataclasses.make_dataclass("Changed", [("clip_norm", float | None, dataclasses.field(default=5.0))], bases=(cls,), frozen=True)
+    monkeypatch.setattr(estimators.get("dbpnet-cal"), "config_class", changed)
+    assert hp.fingerprint(task, data) != before
