@@ -122,8 +122,9 @@ def measure_generation(vehicles: tuple[str, ...], log: Callable[[str], None], du
     """Generation efficiency per run length (one worker) and the wall-clock scaling to ``workers`` processes and Ray workers.
 
     One seed of every ``emergency`` manoeuvre per vehicle; the full-step rates (per CPU second) are measured
-    here first. Scaling: simulated s per wall s on ``workers`` workers over one worker, on the longest runs;
-    Ray is started before its timing (its workers start within it, as the pool's processes do)."""
+    here first. Scaling: simulated s per wall s on ``workers`` workers over one worker process, the same job of
+    ``SCALING_SEEDS`` seeds of the longest runs; Ray is started before its timing (its workers start within it, as
+    the pool's processes do)."""
     from datagen.generate import generation_efficiency, measure_throughput, ray_session, step_rates
 
     selection = ",".join(vehicles)
