@@ -25,8 +25,8 @@ term of DBPnet on the means, ``+ w_p ||mu - f||^2``, and KL(Q || P) / |D| per mi
 Training clips every mini-batch's gradient to the norm ``clip_norm`` (default 1.0; None: off) before
 Adam's step. Where the learned scale s is near its floor, one large error gives a gradient of
 (y - mu)^2 / s^2, thousands of times the usual: on the default normal data, unclipped, the training
-loss jumped from -8.9 to 9.7e5 within one epoch on all three seeds and never recovered, and early
-stopping kept the epoch-3-to-5 models (a 136 N seed). Clipped, the same fit (seed 2) trains on without a jump and its
+loss jumped within one epoch on all three seeds (seed 0: from -8.9 to 9.7e5) and never recovered, and
+early stopping kept the epoch-3-to-5 models (a 136 N seed). Clipped, the same fit (seed 2) trains on without a jump and its
 best validation RMSE falls from 84.0 to 76.5 N in 14 epochs.
 
 Predictive distribution: the mixture over the S weight / NS-Dropout draws of the noise distribution
