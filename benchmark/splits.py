@@ -140,28 +140,27 @@ def _held_out(seeds: Sequence[int], config: SplitConfig, rng: np.random.Generato
 
 
 def _test_vehicles(vehicles: Sequence[str], config: SplitConfig, rng: np.random.Generator) -> tuple[str, ...]:
-    if config.test_vehicles:
-        missing = [v for v in config.test_vehicles if v not in vehicles]
-        if missing:
-            raise SplitError(f"test vehicle '{missing[0]}' is not in the dataset; valid: {', '.join(vehicles)}")
-        if len(set(config.test_vehicles)) >= len(vehicles):
-            raise SplitError("split 'unseen-vehicle': the test vehicles leave none for training")
-        return tuple(sorted(config.test_vehicles))
-    n = len(vehicles)
-    n_test = min(n - 1, max(1, round(config.test_fraction * n)))
-    return tuple(sorted(vehicles[i] for i in rng.permutation(n)[:n_test]))
+    return _held_out_vehicles(config.test_vehicles, vehicles, config.test_fraction, len(vehicles), rng,
+                              "test vehicle '{}' is not in the dataset", "the test vehicles")
 
 
 def _val_vehicles(n: int, rest: Sequence[str], config: SplitConfig, rng: np.random.Generator) -> tuple[str, ...]:
     """The validation vehicles among the ``rest`` left after the test vehicles, of ``n`` (module docstring); () to validate by seed."""
-    if config.val_vehicles:
-        bad = [v for v in config.val_vehicles if v not in rest]
-        if bad:
-            raise SplitError(f"validation vehicle '{bad[0]}' is not a training vehicle of the dataset; valid: {', '.join(rest)}")
-        if len(set(config.val_vehicles)) >= len(rest):
-            raise SplitError("split 'unseen-vehicle': the test and validation vehicles leave none for training")
-        return tuple(sorted(config.val_vehicles))
-    if config.val_fraction <= 0 or len(rest) < 2:
+    if not config.val_vehicles and (config.val_fraction <= 0 or len(rest) < 2):
         return ()
-    n_val = min(len(rest) - 1, max(1, round(config.val_fraction * n)))
-    return tuple(sorted(rest[i] for i in rng.permutation(len(rest))[:n_val]))
+    return _held_out_vehicles(config.val_vehicles, rest, config.val_fraction, n, rng,
+                              "validation vehicle '{}' is not a training vehicle of the dataset", "the test and validation vehicles")
+
+
+def _held_out_vehicles(named: Sequence[str], pool: Sequence[str], fraction: float, n: int, rng: np.random.Generator,
+                       not_in_pool: str, held: str) -> tuple[str, ...]:
+    """``named`` (each in ``pool``), else ``round(fraction n)`` of ``pool`` (at least 1) drawn by ``rng``; one is always left to train on."""
+    if named:
+        missing = [v for v in named if v not in pool]
+        if missing:
+            raise SplitError(f"{not_in_pool.format(missing[0])}; valid: {', '.join(pool)}")
+        if len(set(named)) >= len(pool):
+            raise SplitError(f"split 'unseen-vehicle': {held} leave none for training")
+        return tuple(sorted(named))
+    k = min(len(pool) - 1, max(1, round(fraction * n)))
+    return tuple(sorted(pool[i] for i in rng.permutation(len(pool))[:k]))
