@@ -144,7 +144,7 @@ def measure_generation(vehicles: tuple[str, ...], log: Callable[[str], None], du
     log(f"timing dataset generation on {workers} processes ({SCALING_SEEDS} seeds, {longest:g} s runs)")
     pool = measure_throughput(PERF_SCENARIO, workers=workers, **job)
     scaling: dict[str, Any] = {"workers": workers, "duration_s": longest, "seeds": SCALING_SEEDS,
-                               "one_worker_sim_s_per_wall_s": one, "one_worker": single.to_dict(),
+                               "one_worker": single.to_dict(),
                                "process": {**pool.to_dict(), "speedup": pool.sim_s_per_wall_s / one}}
     log(f"timing dataset generation on {workers} Ray workers ({SCALING_SEEDS} seeds, {longest:g} s runs)")
     try:
@@ -178,8 +178,7 @@ def tables(result: dict[str, Any]) -> list[Table]:
                       "steps per CPU-s / 1000)")
     rows = [(f"{d} s", r, "-" if r["efficiency"] is None else f"{r['efficiency']:.2f}", "") for d, r in g["runs"].items()]
     sc = g["scaling"]
-    if "one_worker" in sc:
-        rows.append((f"{sc['duration_s']:g} s, scaling job", sc["one_worker"], "", "1.00x"))
+    rows.append((f"{sc['duration_s']:g} s, scaling job", sc["one_worker"], "", "1.00x"))
     rows += [(f"{sc['duration_s']:g} s, {kind}", sc[kind], "", f"{sc[kind]['speedup']:.2f}x") for kind in ("process", "ray")
              if "speedup" in sc.get(kind, {})]
     for label, r, eff, speedup in rows:
