@@ -253,6 +253,9 @@ def run(
                                              "estimator (default: the preset's; 0: the configs' defaults)."),
     ensemble: bool = typer.Option(False, "--ensemble", help="Also score each estimator's training seeds as one ensemble "
                                   "(rows <estimator>-ensemble, raw and calibrated on validation)."),
+    cross_vehicle: bool = typer.Option(True, "--cross-vehicle/--no-cross-vehicle",
+                                       help="On the unseen-vehicle split: train every pair once more per other non-test vehicle "
+                                       "and calibrate across the held-out vehicles (rows <estimator>+xv-conformal)."),
 ) -> None:
     """Select each learned estimator's configuration on validation, train it once per seed, score it on the test split."""
     from benchmark.data import runs_of
@@ -297,7 +300,8 @@ def run(
         preset = dataclasses.replace(preset, variation=variation or preset.variation)
     config = RunConfig("run", chosen, preset, presets.candidates(names), _seeds(seeds, preset), split,
                        out or default_out, data_dir, force, record, data=data, executor=executor, workers=workers,
-                       ray_address=ray_address, inputs=inputs, search_trials=search_trials, ensemble=ensemble)
+                       ray_address=ray_address, inputs=inputs, search_trials=search_trials, ensemble=ensemble,
+                       cross_vehicle=cross_vehicle)
     _execute(config, as_json)
 
 

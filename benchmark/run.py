@@ -8,7 +8,17 @@ estimator and its full config), the estimator's ``fit_record`` (learning curve p
 reason ``converged``/``epoch_budget``/``time_cap``, :class:`estimators.base.FitRecord`; null for
 estimators without epochs) and the SHA-256 of the pair's files, written last; its model goes to
 ``models/``. A rerun reuses every pair whose record is present with the same fingerprint and whose
-files still have their checksums, unless ``force``; a damaged pair is trained again.
+files still have their checksums, unless ``force``; a damaged pair is trained again. The record
+also holds the fingerprint of the scoring (``score_fingerprint``: the fit's, and on the
+``unseen-vehicle`` split those of its cross-vehicle folds): a pair whose fit is unchanged but whose
+scoring is not keeps its stored model (checked against its checksum) and is scored again.
+
+Cross-vehicle folds (``cross_vehicle``, the ``unseen-vehicle`` split with validation vehicles,
+:func:`benchmark.splits.vehicle_folds`): every pair's configuration (the search's choice included)
+is trained once more per fold, on the fold's training runs with early stopping on the fold's
+validation vehicles, and predicts those vehicles (``pairs/<label>-seed<k>.fold-<vehicle>.npz``
+and its ``.json`` record, reused like a pair's). The pair's scoring calibrates its own model on
+the pooled held-out scores of every fold (``<label>+xv-conformal``, :mod:`benchmark.uncertainty`).
 
 A scenario runs in three phases: the selection (each learned estimator's hyperparameter search, on the training and
 validation runs), the fits (every (estimator, seed) pair, on the training and validation runs; each stores its
@@ -71,7 +81,7 @@ from benchmark import results as res
 from benchmark import search as hp
 from benchmark.data import DEFAULT_CACHE, Dataset, ensure_dataset, register_vehicles, user_dataset
 from benchmark.presets import BenchScenario, Budget, Candidate, Preset
-from benchmark.splits import Split, make_split
+from benchmark.splits import Fold, Split, make_split, vehicle_folds
 from datagen.dataset import sha256_file
 from datagen.generate import GenerationProgress, check_executor, process_map, ray_map, ray_session
 from datagen.record import check_recording_support
@@ -112,6 +122,7 @@ class RunConfig:
     inputs: str = "full"  # the input set of every estimator (estimators.features.INPUT_SETS)
     search_trials: int | None = None  # hyperparameter-search trials per learned estimator; None: the preset's
     ensemble: bool = False  # also score each candidate's training seeds as one ensemble (rows <label>-ensemble)
+    cross_vehicle: bool = True  # unseen-vehicle: fit every pair once more per other non-test vehicle, calibrate across them (+xv-conformal)
 
 
 @dataclass(frozen=True)
@@ -221,7 +232,8 @@ def run_scenario(config: RunConfig, scenario: BenchScenario, layout: res.Layout,
                     f"{'kept' if config.preset.keep_spun else 'left out'} (preset keep_spun={config.preset.keep_spun})")
     runs = dataset.runs if config.preset.keep_spun else dataset.runs[~dataset.runs["run_id"].isin(spun)]
     split = make_split(runs, config.split, config.preset.split)
-    res.write_json(_splits_record(dataset, split, config), layout.splits)
+    folds = vehicle_folds(runs, split) if config.cross_vehicle else ()
+    res.write_json(_splits_record(dataset, split, config, folds), layout.splits)
     parts_of_split = (tuple(split.train), tuple(split.val), tuple(split.test))
     parallel = _parallel(config)
     train, val = (None, None) if parallel else (dataset.frames(split.train), dataset.frames(split.val) if split.val else None)
@@ -231,16 +243,26 @@ def run_scenario(config: RunConfig, scenario: BenchScenario, layout: res.Layout,
                                                         _tagged(display, scenario))
     done: dict[tuple[str, int], tuple[pd.DataFrame, Pair]] = {}
     tasks: list[PairTask] = []
+    fold_tasks: list[FoldTask] = []
+    fitted: dict[tuple[str, int], Fitted] = {}
+    to_score: list[tuple[PairTask, tuple[FoldTask, ...]]] = []
     for cand in candidates:
         for seed in config.seeds:
             task = _pair_task(cand, seed, config, scenario, layout, dataset, parts_of_split, base, hp.chosen_config(chosen.get(cand.label)))
-            reused = None if config.force else _reuse_pair(task, layout, display)
+            pair_folds = tuple(FoldTask(task, fold) for fold in folds)
+            reused = None if config.force else _reuse_pair(task, _score_fingerprint(task, pair_folds), layout, display)
             if reused is not None:
                 done[cand.label, seed] = reused
-            else:
+                continue
+            fold_tasks += [f for f in pair_folds if config.force or not _reuse_fold(f, display)]
+            fit = None if config.force else _reuse_fit(task, display)
+            if fit is None:
                 tasks.append(task)
+            else:
+                fitted[cand.label, seed] = fit
+            to_score.append((task, pair_folds))
     phase_s["selection"] = time.perf_counter() - started - sum(phase_s.values())
-    fitted = dict(_fit_pairs(tasks, config, display, (train, val)))
+    fitted.update((key, fit) for key, fit in _fit_pairs([*tasks, *fold_tasks], config, display, (train, val)) if fit is not None)
     phase_s["fits"] = time.perf_counter() - started - sum(phase_s.values())
     test = dataset.frames(split.test)  # after the selection and every fit: no choice and no model has seen a test frame
     display.log(f"[{scenario.name}] split '{split.kind}': {len(split.train)} train, {len(split.val)} val, {len(split.test)} test runs "
@@ -254,8 +276,8 @@ def run_scenario(config: RunConfig, scenario: BenchScenario, layout: res.Layout,
                                                             imu_acc_y=test[report.AY_COLUMN].to_numpy(float)[rows],
                                                             steering_wheel_angle=test[report.STEER_COLUMN].to_numpy(float)[rows],
                                                             ay_edges=ay_edges))
-    scoring = [ScoreTask(task, (int(window[0]), int(window[1])), tuple(float(e) for e in ay_edges), fitted[task.cand.label, task.seed])
-               for task in tasks]
+    scoring = [ScoreTask(task, (int(window[0]), int(window[1])), tuple(float(e) for e in ay_edges), fitted[task.cand.label, task.seed],
+                         pair_folds) for task, pair_folds in to_score]
     if val is None and split.val and not parallel:
         val = dataset.frames(split.val)
     for task, outcome in _score_pairs(scoring, config, display, (val, test)):
@@ -281,7 +303,8 @@ def run_scenario(config: RunConfig, scenario: BenchScenario, layout: res.Layout,
                            "generated_runs": dataset.generated},
                "split_counts": {"train": len(split.train), "val": len(split.val), "test": len(split.test),
                                 "train_samples": _rows(dataset, split.train), "test_samples": len(test),
-                                "test_vehicles": list(split.test_vehicles), "val_vehicles": list(split.val_vehicles)},
+                                "test_vehicles": list(split.test_vehicles), "val_vehicles": list(split.val_vehicles),
+                                "cross_vehicle_folds": [list(f.val_vehicles) for f in folds]},
                "spun_runs": {"count": len(spun), "kept": config.preset.keep_spun, "run_ids": spun,
                              **{part: sum(r in spun for r in split.part(part)) for part in ("train", "val", "test")}},
                "timing": {"dataset_s": dataset_s, "phases_s": phase_s, "workers_used": training_workers(config) if _parallel(config) else 1,
@@ -412,14 +435,45 @@ class Fitted:
 
 
 @dataclass(frozen=True)
+class FoldTask:
+    """One cross-vehicle fold of a pair (module docstring): the pair's configuration trained on the fold's training
+    runs (early stopping on its validation vehicles); it stores its prediction of those vehicles, never a test frame."""
+
+    pair: PairTask
+    fold: Fold
+
+    @property
+    def fingerprint(self) -> str:
+        return _sha256({"pair": self.pair.fingerprint, "fold": self.fold.to_dict()})
+
+    @property
+    def tag(self) -> str:
+        return f"{self.pair.tag} fold {self.fold.name}"
+
+    @property
+    def cost(self) -> float:
+        return self.pair.cost
+
+    def files(self) -> dict[str, Path]:
+        layout = res.Layout(self.pair.root)
+        return {name: layout.pair(self.pair.cand.label, self.pair.seed, f".fold-{self.fold.name}{suffix}")
+                for name, suffix in (("record", ".json"), ("arrays", ".npz"))}
+
+
+@dataclass(frozen=True)
 class ScoreTask:
     """Scoring a trained pair on the test split (after every fit): the pair, the severe window and |a_y| bins of the
-    test frames, and the stored model's checksum."""
+    test frames, the stored model's checksum and the pair's cross-vehicle folds (their stored predictions)."""
 
     pair: PairTask
     window: tuple[int, int]  # rows of the test frames: the most severe window
     ay_edges: tuple[float, ...]
     fitted: Fitted
+    folds: tuple[FoldTask, ...] = ()
+
+    @property
+    def score_fingerprint(self) -> str:
+        return _score_fingerprint(self.pair, self.folds)
 
     @property
     def cost(self) -> float:
@@ -459,13 +513,85 @@ def _pair_files(task: PairTask) -> dict[str, Path]:
             "predictions": layout.predictions(task.cand.label, task.seed), "uncertainty": layout.pair(task.cand.label, task.seed, uncertainty.SUFFIX)}
 
 
-def _reuse_pair(task: PairTask, layout: res.Layout, display: Display) -> tuple[pd.DataFrame, Pair] | None:
+def _score_fingerprint(task: PairTask, folds: Sequence[FoldTask]) -> str:
+    """What a pair's scoring depends on: its fit, and its cross-vehicle folds (none: the fit's fingerprint)."""
+    return task.fingerprint if not folds else _sha256({"fit": task.fingerprint, "folds": [f.fingerprint for f in folds]})
+
+
+def _reuse_pair(task: PairTask, score_fingerprint: str, layout: res.Layout, display: Display) -> tuple[pd.DataFrame, Pair] | None:
     files = _pair_files(task)
-    reused = _reuse(files.pop("record"), task.fingerprint, files, task.tag, display)
+    reused = _reuse(files.pop("record"), task.fingerprint, files, task.tag, display, score_fingerprint)
     if reused is None:
         return None
     record, rows = reused
     return rows, Pair(task.cand.label, task.seed, True, record["fit_s"], record["predict_s"], record["test_samples"])
+
+
+def _reuse_fit(task: PairTask, display: Display) -> Fitted | None:
+    """The stored fit of a pair whose fit is unchanged but whose scoring is not (its record's ``fingerprint`` matches
+    and its model still has the recorded checksum): scored again without training; else None (train it)."""
+    files = _pair_files(task)
+    try:
+        record = json.loads(files["record"].read_text())
+        model_sha = record["files_sha256"]["model"] if record.get("fingerprint") == task.fingerprint else None
+    except (OSError, ValueError, TypeError, KeyError):
+        return None
+    if model_sha is None or not files["model"].is_file() or sha256_file(files["model"]) != model_sha:
+        return None
+    display.log(f"{task.tag}: fit reused, scoring again")
+    fit_record = record.get("fit_record")
+    note = "" if fit_record is None else f", {fit_record['epochs']} epochs, {fit_record['stop_reason']}"
+    return Fitted(model_sha, float(record["fit_s"]), fit_record, note)
+
+
+def _reuse_fold(task: FoldTask, display: Display) -> bool:
+    """Whether a fold's stored prediction can be reused: its record has the fold's fingerprint and its arrays their checksum."""
+    files = task.files()
+    try:
+        record = json.loads(files["record"].read_text())
+        ok = record.get("fingerprint") == task.fingerprint and sha256_file(files["arrays"]) == record["files_sha256"]["arrays"]
+    except (OSError, ValueError, TypeError, KeyError):
+        return False
+    if ok:
+        display.log(f"{task.tag}: reused (finished earlier)")
+    return ok
+
+
+def fit_fold(task: FoldTask, display: Display | None = None) -> list[str]:
+    """Train one cross-vehicle fold (in this process or a worker) and store its prediction of the fold's validation
+    vehicles with their truths and run ids (float32, like the pairs' stored predictions); its record last. No test frame is read."""
+    pair, fold = task.pair, task.fold
+    _register(pair.cand.estimator, pair.origin)
+    train, val = _frames(pair.dataset, (fold.train, fold.val, ()), ("train", "val"))
+    est = estimators.create(pair.cand.estimator, **pair.overrides)
+    t0 = time.perf_counter()
+    if display is not None:
+        with display.training(f"{task.tag}: training") as progress:
+            est.fit(train, val, progress=progress)
+    else:
+        est.fit(train, val)
+    fit_s = time.perf_counter() - t0
+    pred = est.predict(val)
+    run_ids, run_index = np.unique(val[RUN_KEY].to_numpy(dtype=str), return_inverse=True)
+    arrays = {"mean": pred.mean.astype(np.float32), "truth": val[list(TARGETS)].to_numpy(np.float32), "run_ids": run_ids,
+              "run_index": run_index.astype(np.int32), **({} if pred.std is None else {"std": pred.std.astype(np.float32)})}
+    files = task.files()
+    fileio.atomic_write(files["arrays"], lambda tmp: np.savez(tmp, **arrays))
+    res.write_json({"label": pair.cand.label, "seed": pair.seed, "fingerprint": task.fingerprint, "fold": fold.to_dict(), "fit_s": fit_s,
+                    "fit_record": _fit_record(est), "files_sha256": {"arrays": sha256_file(files["arrays"])}}, files["record"])
+    note = _stop_note(est)
+    return [f"{task.tag}: trained ({fit_s:.1f} s{note}{'' if display is not None else f', worker {os.getpid()}'})"]
+
+
+def _fold_scores(task: FoldTask) -> tuple[np.ndarray, estimators.Prediction, np.ndarray]:
+    """A fold's stored (truths, prediction, run ids) on its validation vehicles, checked against its record."""
+    files = task.files()
+    record = json.loads(files["record"].read_text())
+    if record.get("fingerprint") != task.fingerprint or sha256_file(files["arrays"]) != record["files_sha256"]["arrays"]:
+        raise RuntimeError(f"{task.tag}: {files['arrays']} changed between its training and the pair's scoring")
+    with np.load(files["arrays"]) as f:
+        std = f["std"].astype(float) if "std" in f.files else None
+        return f["truth"].astype(float), estimators.Prediction(f["mean"].astype(float), std), f["run_ids"][f["run_index"]]
 
 
 _FRAMES: dict[tuple[str, str, tuple[str, ...]], pd.DataFrame] = {}
@@ -478,8 +604,8 @@ def _frames(dataset: Dataset, split: tuple[tuple[str, ...], tuple[str, ...], tup
         ids = split[("train", "val", "test").index(part)]
         key = (str(dataset.root), dataset.content_hash, ids)
         if key not in _FRAMES and ids:
-            if len(_FRAMES) > 2:
-                _FRAMES.clear()  # one split at a time
+            if len(_FRAMES) > 3:
+                _FRAMES.clear()  # two splits at a time (a pair's and a cross-vehicle fold's)
             _FRAMES[key] = dataset.frames(ids)
         out.append(_FRAMES.get(key))
     return out
@@ -523,7 +649,7 @@ def score_pair(task: ScoreTask, data: tuple[pd.DataFrame | None, pd.DataFrame] |
     names = metrics.metric_names(pair.cand.estimator, pred.std is not None)
     keys = {"estimator": pair.cand.label, "scenario": pair.scenario.name, "split": pair.config.split, "seed": pair.seed}
     table = res.frame(metrics.score(truth, pred.mean, pred.std, test[VEHICLE_KEY].to_numpy(), names, **keys)
-                      + _calibrated_rows(est, val, test, pred, files["uncertainty"], keys))
+                      + _calibrated_rows(est, val, test, pred, files["uncertainty"], keys, [_fold_scores(f) for f in task.folds]))
     res.write_parquet(table, files["rows"])
     arrays = {"window_mean": pred.mean[window], "errors": (pred.mean - truth)[:: max(1, -(-len(truth) // MAX_STORED_ERRORS))].astype(np.float32)}
     manoeuvres, by_manoeuvre, samples = metrics.grouped_rmse(truth, pred.mean, test["scenario"].to_numpy())
@@ -539,7 +665,7 @@ def score_pair(task: ScoreTask, data: tuple[pd.DataFrame | None, pd.DataFrame] |
     rmse = float(table[(table.metric == "rmse") & (table.vehicle == res.ALL) & (table.wheel == res.ALL)].value.iloc[0])
     sha = {name: sha256_file(files[name]) for name in ("rows", "model", "arrays", "predictions", "uncertainty")}
     res.write_json({"label": pair.cand.label, "estimator": pair.cand.estimator, "seed": pair.seed, "fingerprint": pair.fingerprint,
-                    "config": pair.est_config, "fit_s": task.fitted.fit_s, "predict_s": predict_s, "test_samples": len(test), "rmse_N": rmse,
+                    "score_fingerprint": task.score_fingerprint, "config": pair.est_config, "fit_s": task.fitted.fit_s, "predict_s": predict_s, "test_samples": len(test), "rmse_N": rmse,
                     "fit_record": task.fitted.fit_record, "files_sha256": sha}, files["record"])
     lines = [f"{pair.tag}: RMSE {rmse:.3f} N (fit {task.fitted.fit_s:.1f} s{task.fitted.note})"]
     return table, Pair(pair.cand.label, pair.seed, False, task.fitted.fit_s, predict_s, len(test)), lines
@@ -568,14 +694,19 @@ def _stop_note(est: estimators.Estimator) -> str:
 # ---------------------------------------------------------------------------------------------
 
 def _calibrated_rows(est: estimators.Estimator, val: pd.DataFrame | None, test: pd.DataFrame, pred: estimators.Prediction,
-                     path: Path, keys: dict[str, Any]) -> list[dict[str, Any]]:
-    """The calibration step of one pair: calibrators fitted on the validation runs' predictions alone, then applied to
-    the test prediction ``pred``; writes the pair's uncertainty file and returns the calibrated variants' rows."""
+                     path: Path, keys: dict[str, Any],
+                     folds: Sequence[tuple[np.ndarray, estimators.Prediction, np.ndarray]] = ()) -> list[dict[str, Any]]:
+    """The calibration step of one pair: calibrators fitted on the validation runs' predictions alone (and with
+    ``folds``, the other folds' held-out scores: the cross-vehicle conformal), then applied to the test prediction
+    ``pred``; writes the pair's uncertainty file and returns the calibrated variants' rows."""
     truth = test[list(TARGETS)].to_numpy(float)
     val_pred, calibrators = None, {}
     if val is not None and len(val):
         val_pred = est.predict(val)
-        calibrators = uncertainty.fit_calibrators(val[list(TARGETS)].to_numpy(float), val_pred, val[RUN_KEY].to_numpy())
+        val_truth, val_runs = val[list(TARGETS)].to_numpy(float), val[RUN_KEY].to_numpy()
+        calibrators = uncertainty.fit_calibrators(val_truth, val_pred, val_runs)
+        if folds:
+            calibrators[uncertainty.CROSS_VEHICLE] = uncertainty.fit_cross_vehicle([(val_truth, val_pred, val_runs), *folds])
     dists = uncertainty.variants(keys["estimator"], pred, calibrators)
     uncertainty.save_pair(path, calibrators, val_pred, pred, uncertainty.diagnostics(truth, dists))
     return uncertainty.score_variants(truth, test[VEHICLE_KEY].to_numpy(), dists, skip=(keys["estimator"],), **keys)
@@ -680,9 +811,10 @@ def _tagged(display: Display, scenario: BenchScenario) -> Callable[[str], None]:
     return lambda line: display.log(f"[{scenario.name}] {line}")
 
 
-def _fit_job(task: PairTask) -> tuple[Fitted, list[str]]:
-    _in_worker(task.dataset, task.cand.estimator, task.origin)
-    return fit_pair(task)
+def _fit_job(task: PairTask | FoldTask) -> tuple[Fitted | None, list[str]]:
+    pair = task.pair if isinstance(task, FoldTask) else task
+    _in_worker(pair.dataset, pair.cand.estimator, pair.origin)
+    return (None, fit_fold(task)) if isinstance(task, FoldTask) else fit_pair(task)
 
 
 def _score_job(task: ScoreTask) -> tuple[pd.DataFrame, Pair, list[str]]:
@@ -704,23 +836,29 @@ def _in_worker(dataset: Dataset, name: str, origin: str) -> None:
     _register(name, origin)
 
 
-def _fit_pairs(tasks: list[PairTask], config: RunConfig, display: Display,
-               data: tuple[pd.DataFrame | None, pd.DataFrame | None]) -> Iterator[tuple[tuple[str, int], Fitted]]:
-    """Train every pair (here one after another, or on the workers); ``((label, seed), Fitted)`` as they finish."""
+def _fit_pairs(tasks: list[PairTask | FoldTask], config: RunConfig, display: Display,
+               data: tuple[pd.DataFrame | None, pd.DataFrame | None]) -> Iterator[tuple[tuple[str, int], Fitted | None]]:
+    """Train every pair and cross-vehicle fold (here one after another, or on the workers); ``((label, seed), Fitted)``
+    as they finish (None for a fold)."""
     if not tasks:
         return
     if not _parallel(config):
         for task in tasks:
-            fitted, lines = fit_pair(task, data, display)  # type: ignore[arg-type]
+            fitted, lines = ((None, fit_fold(task, display)) if isinstance(task, FoldTask)
+                             else fit_pair(task, data, display))  # type: ignore[arg-type]
             for line in lines:
                 display.log(line)
-            yield (task.cand.label, task.seed), fitted
+            pair = task.pair if isinstance(task, FoldTask) else task
+            yield (pair.cand.label, pair.seed), fitted
         return
-    for task, (fitted, lines) in _parallel_map(_fit_job, tasks, config, _tagged(display, tasks[0].scenario),
-                                                 f"training {len(tasks)} pairs"):
+    n_folds = sum(isinstance(t, FoldTask) for t in tasks)
+    what = f"training {len(tasks) - n_folds} pairs" + (f" and {n_folds} cross-vehicle folds" if n_folds else "")
+    first = tasks[0].pair if isinstance(tasks[0], FoldTask) else tasks[0]
+    for task, (fitted, lines) in _parallel_map(_fit_job, tasks, config, _tagged(display, first.scenario), what):
         for line in lines:
             display.log(line)
-        yield (task.cand.label, task.seed), fitted
+        pair = task.pair if isinstance(task, FoldTask) else task
+        yield (pair.cand.label, pair.seed), fitted
 
 
 def _score_pairs(tasks: list[ScoreTask], config: RunConfig, display: Display,
@@ -747,9 +885,10 @@ def _ray_session(config: RunConfig) -> Iterator[None]:
 
 
 def _reuse(record_path: Path, fingerprint: str, files: dict[str, Path], tag: str,
-           display: Display) -> tuple[dict[str, Any], pd.DataFrame] | None:
-    """A finished pair's record and results rows, or None (train it): no record, another fingerprint,
-    or a file missing, changed since it was written or unreadable (it is trained again, with a line saying why)."""
+           display: Display, score_fingerprint: str | None = None) -> tuple[dict[str, Any], pd.DataFrame] | None:
+    """A finished pair's record and results rows, or None (train it): no record, another fingerprint (or scoring
+    fingerprint: a record without one was scored on its fit alone), or a file missing, changed since it was written
+    or unreadable (it is trained again, with a line saying why)."""
     if not record_path.is_file():
         return None
     try:
@@ -760,6 +899,8 @@ def _reuse(record_path: Path, fingerprint: str, files: dict[str, Path], tag: str
         display.log(f"{tag}: training again (its record is unreadable: {exc})")
         return None
     if record.get("fingerprint") != fingerprint:
+        return None
+    if score_fingerprint is not None and record.get("score_fingerprint", fingerprint) != score_fingerprint:
         return None
     expected = record.get("files_sha256")
     if not isinstance(expected, dict) or set(expected) != set(files):
@@ -815,9 +956,10 @@ def _record(config: RunConfig, scenario: BenchScenario, layout: res.Layout, data
     return path
 
 
-def _splits_record(dataset: Dataset, split: Split, config: RunConfig) -> dict[str, Any]:
+def _splits_record(dataset: Dataset, split: Split, config: RunConfig, folds: Sequence[Fold] = ()) -> dict[str, Any]:
     return {"dataset": {"config_hash": dataset.config_hash, "content_hash": dataset.content_hash, "root": str(dataset.root)},
-            "config": dataclasses.asdict(config.preset.split), **split.to_dict()}
+            "config": dataclasses.asdict(config.preset.split), **split.to_dict(),
+            **({"cross_vehicle_folds": [f.to_dict() for f in folds]} if folds else {})}
 
 
 def _sha256(obj: Any) -> str:

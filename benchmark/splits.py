@@ -15,6 +15,12 @@
   test vehicles validate, as long as one is left to train on; with fewer than 3 vehicles
   validation takes the training vehicles' runs with the validation seeds instead.
 
+Cross-vehicle folds (:func:`vehicle_folds`, ``unseen-vehicle`` with validation vehicles): the
+validation role rotates over the vehicles that are not tested. Each fold validates on another group
+of them (as many as the split's validation vehicles) and trains on the rest, so every non-test
+vehicle is once scored by a fit that never saw it; the split itself is the first fold. The
+benchmark calibrates on the pooled scores of every fold (``+xv-conformal``).
+
 Membership is a pure function of the run list and :class:`SplitConfig` (its ``seed`` draws the
 held-out seeds and vehicles).
 """
@@ -68,6 +74,40 @@ class Split:
         return {"kind": self.kind, "val_seeds": list(self.val_seeds), "test_seeds": list(self.test_seeds),
                 "test_vehicles": list(self.test_vehicles), **({"val_vehicles": list(self.val_vehicles)} if self.val_vehicles else {}),
                 **{p: list(self.part(p)) for p in PARTS}}
+
+
+@dataclass(frozen=True)
+class Fold:
+    """One rotation of the validation role (module docstring): its validation vehicles, training and validation run ids."""
+
+    val_vehicles: tuple[str, ...]
+    train: tuple[str, ...]
+    val: tuple[str, ...]
+
+    @property
+    def name(self) -> str:
+        return "+".join(self.val_vehicles)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"val_vehicles": list(self.val_vehicles), "train": list(self.train), "val": list(self.val)}
+
+
+def vehicle_folds(runs: pd.DataFrame, split: Split) -> tuple[Fold, ...]:
+    """The folds of ``split`` besides itself (module docstring), for the runs it was made from; () where validation
+    does not hold out vehicles or a fold would leave no vehicle to train on."""
+    if split.kind != "unseen-vehicle" or not split.val_vehicles:
+        return ()
+    ids = runs["run_id"].astype(str).to_numpy()
+    vehicle = runs["vehicle"].astype(str).to_numpy()
+    kept = set(split.train) | set(split.val)
+    pool = sorted({v for i, v in zip(ids, vehicle) if i in kept})
+    rest = [v for v in pool if v not in split.val_vehicles]
+    k = len(split.val_vehicles)
+    groups = [tuple(rest[i:i + k]) for i in range(0, len(rest), k)]
+    if any(len(group) >= len(pool) for group in groups):
+        return ()
+    return tuple(Fold(group, tuple(sorted(i for i, v in zip(ids, vehicle) if i in kept and v not in group)),
+                      tuple(sorted(i for i, v in zip(ids, vehicle) if i in kept and v in group))) for group in groups)
 
 
 def check_kind(kind: str) -> str:

@@ -7,6 +7,14 @@ the test predictions are read only afterwards, by :func:`variants`, which gives 
 distribution (probabilistic estimators only) and the calibrated ones under the labels
 ``<label>+conformal`` and ``<label>+scaled``. Point estimators get intervals this way.
 
+On the ``unseen-vehicle`` split the pair also gets ``<label>+xv-conformal`` (:func:`fit_cross_vehicle`):
+one validation vehicle is one draw of "a car no fit has seen", so the benchmark trains the same
+configuration once more per other non-test vehicle (:func:`benchmark.splits.vehicle_folds`), scores
+each of those fits on the vehicle it left out, and calibrates the pair's own model on the pooled
+scores of every fold, each held-out vehicle weighted equally (the K-fold cross-conformal of Vovk
+2015 and Barber et al. 2021, with the pair's model rather than the fold models predicting the test
+split). The fold fits see no test frame either.
+
 With ``ensemble`` (``bench run --ensemble``), the training seeds of one candidate become one
 predictive distribution (:func:`estimators.calibration.ensemble`), scored as ``<label>-ensemble``
 and calibrated on the ensemble's validation predictions like a single model.
@@ -32,7 +40,10 @@ from estimators.calibration import Calibrator, Predictive, ensemble, gaussian
 from suspension_sim import fileio
 
 CALIBRATIONS = {"conformal": "+conformal", "variance-scaling": "+scaled"}  # method -> label suffix
-TITLE_SUFFIXES = {"+conformal": " + conformal", "+scaled": " + var. scaling", "-ensemble": " ensemble"}
+CROSS_VEHICLE = "cross-vehicle"  # the calibrator key of the cross-vehicle conformal (a conformal Calibrator fitted with groups)
+SUFFIXES = {**CALIBRATIONS, CROSS_VEHICLE: "+xv-conformal"}  # calibrator key -> label suffix
+TITLE_SUFFIXES = {"+conformal": " + conformal", "+scaled": " + var. scaling", "+xv-conformal": " + cross-vehicle conformal",
+                  "-ensemble": " ensemble"}
 ENSEMBLE = "-ensemble"
 SUFFIX = ".uncertainty.npz"
 MIN_POINT_SEEDS = 3  # seeds a point estimator's ensemble needs (its spread is the seeds' disagreement alone)
@@ -43,24 +54,38 @@ def fit_calibrators(val_truth: np.ndarray, val_pred: Prediction, val_runs: np.nd
     return {method: Calibrator.fit(val_truth, val_pred, val_runs, method) for method in CALIBRATIONS}
 
 
+def fit_cross_vehicle(folds: Sequence[tuple[np.ndarray, Prediction, np.ndarray]]) -> Calibrator:
+    """The cross-vehicle conformal calibrator (module docstring) from every fold's (truths, prediction, run ids) on
+    the vehicles it held out, the pair's own validation first; each fold weighs the same."""
+    truth = np.concatenate([t for t, _, _ in folds])
+    mean = np.concatenate([p.mean for _, p, _ in folds])
+    stds = [p.std for _, p, _ in folds]
+    if any(s is None for s in stds) and not all(s is None for s in stds):
+        raise ValueError("cross-vehicle calibration: some folds have a std and some do not")
+    std = None if stds[0] is None else np.concatenate(stds)  # type: ignore[arg-type]
+    runs = np.concatenate([np.asarray(r).astype(str) for _, _, r in folds])
+    groups = np.concatenate([np.full(len(t), i) for i, (t, _, _) in enumerate(folds)])
+    return Calibrator.fit(truth, Prediction(mean, std), runs, "conformal", groups=groups)
+
+
 def variants(label: str, pred: Prediction, calibrators: Mapping[str, Calibrator]) -> dict[str, Predictive]:
     """Variant label -> predictive distribution of ``pred``: the raw one (if it has a std), then each calibrated one."""
     out: dict[str, Predictive] = {} if pred.std is None else {label: gaussian(pred)}
     for method, cal in calibrators.items():
-        out[label + CALIBRATIONS[method]] = cal.apply(pred)
+        out[label + SUFFIXES[method]] = cal.apply(pred)
     return out
 
 
 def variant_labels(label: str, ensemble_too: bool = True) -> list[str]:
     """Every label a candidate's rows may have, in the report's order: raw, calibrated, ensemble, calibrated ensemble."""
     bases = [label, label + ENSEMBLE] if ensemble_too else [label]
-    return [b + s for b in bases for s in ("", *CALIBRATIONS.values())]
+    return [b + s for b in bases for s in ("", *SUFFIXES.values())]
 
 
 def variant_title(label: str, base_label: str, base_title: str) -> str:
     """The row title of a variant label of the candidate ``base_label`` (titled ``base_title``)."""
     rest, title = label[len(base_label):], base_title
-    for suffix in (ENSEMBLE, *CALIBRATIONS.values()):
+    for suffix in (ENSEMBLE, *SUFFIXES.values()):
         if rest.startswith(suffix):
             title += TITLE_SUFFIXES[suffix]
             rest = rest[len(suffix):]

@@ -17,6 +17,13 @@ of each run's own score distribution (the pooled-CDF construction of Dunn, Wasse
 does not dominate and a new exchangeable run is covered at the nominal level on average over its
 samples, up to an error of order 1/R.
 
+Across vehicles (``groups``): when the scores come from several held-out vehicles (the
+benchmark's cross-vehicle calibration, each vehicle scored by a fit that never saw it), every
+vehicle gets the same total weight 1/G and its runs share it equally: the same pooled-CDF
+construction one layer up, so the calibration estimates the score distribution of a *new vehicle*
+rather than that of one validation car. With a handful of vehicles this is an estimate, not a
+finite-sample guarantee (a 95 % guarantee over vehicles needs at least 19 of them).
+
 * ``conformal``: normalised split conformal. For each nominal level p on the grid :data:`GRID`
   (0.001 ... 0.999, holding 0.50, 0.80, 0.90, 0.95 exactly) the half-width multiplier ``q_p`` is the
   weighted quantile of |z| at level ``p (n + 1) / n`` (the finite-sample correction, n validation
@@ -149,10 +156,20 @@ def gaussian(pred: Prediction) -> GaussianPredictive:
     return GaussianPredictive(pred.mean, np.maximum(pred.std, MIN_STD))
 
 
-def run_weights(runs: np.ndarray) -> np.ndarray:
-    """(n,) sample weights summing to 1 with every run's samples summing to 1/R (module docstring)."""
-    _, inverse, counts = np.unique(np.asarray(runs).astype(str), return_inverse=True, return_counts=True)
-    return 1.0 / (len(counts) * counts[inverse])
+def run_weights(runs: np.ndarray, groups: np.ndarray | None = None) -> np.ndarray:
+    """(n,) sample weights summing to 1 with every run's samples summing to 1/R (module docstring); with ``groups``
+    (one label per sample, e.g. the held-out vehicle) every group sums to 1/G and its runs share that equally."""
+    runs = np.asarray(runs).astype(str)
+    if groups is None:
+        _, inverse, counts = np.unique(runs, return_inverse=True, return_counts=True)
+        return 1.0 / (len(counts) * counts[inverse])
+    groups = np.asarray(groups).astype(str)
+    if len(groups) != len(runs):
+        raise CalibrationError(f"calibration: {len(groups)} group labels for {len(runs)} samples")
+    _, g_inverse = np.unique(groups, return_inverse=True)
+    _, r_inverse, r_counts = np.unique(np.char.add(np.char.add(groups, "\x00"), runs), return_inverse=True, return_counts=True)
+    runs_per_group = np.bincount(g_inverse[np.unique(r_inverse, return_index=True)[1]])
+    return 1.0 / (len(runs_per_group) * runs_per_group[g_inverse] * r_counts[r_inverse])
 
 
 def weighted_quantiles(scores: np.ndarray, weights: np.ndarray, levels: np.ndarray) -> np.ndarray:
@@ -175,8 +192,10 @@ class Calibrator:
     samples: int
 
     @classmethod
-    def fit(cls, truth: np.ndarray, pred: Prediction, runs: Sequence[Any] | np.ndarray, method: str = "conformal") -> "Calibrator":
-        """Calibrate on validation truths (samples, 4), the estimator's validation prediction and each row's run id."""
+    def fit(cls, truth: np.ndarray, pred: Prediction, runs: Sequence[Any] | np.ndarray, method: str = "conformal",
+            groups: Sequence[Any] | np.ndarray | None = None) -> "Calibrator":
+        """Calibrate on validation truths (samples, 4), the estimator's validation prediction and each row's run id
+        (and, across vehicles, each row's group: :func:`run_weights`)."""
         if method not in METHODS:
             raise CalibrationError(f"unknown calibration method '{method}'; valid: {', '.join(METHODS)}")
         truth = np.asarray(truth, float)
@@ -188,7 +207,7 @@ class Calibrator:
         z = (truth - pred.mean) / _scale(pred)
         if not np.isfinite(z).all():
             raise CalibrationError("calibration: the validation truths or predictions are not finite")
-        w = run_weights(runs)
+        w = run_weights(runs, groups)
         factor = np.maximum(np.sqrt(w @ (z * z)), MIN_STD)
         n_runs = len(np.unique(runs.astype(str)))
         if method == "variance-scaling":
