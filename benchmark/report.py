@@ -57,7 +57,9 @@ DEFINITIONS = f"""\
   point estimator; per wheel; every validation run weighted equally; finite-sample correction), a non-Gaussian predictive
   distribution: its coverage and width from its own intervals, CRPS by the quantile score, NLL of its Gaussian-equivalent
   std (the NLL-optimal scaling on validation). **+ var. scaling**: N(mean, (s·std)²), one factor s per wheel fitted by NLL
-  on the validation runs. **ensemble**: the training seeds as one mixture (mean of means; variance = mean of variances +
+  on the validation runs. **+ cross-vehicle conformal** (split unseen-vehicle): the same conformal scores pooled over
+  every non-test vehicle, each scored by a fit of the same configuration that never saw it (one more fit per other
+  non-test vehicle, validating on it), each vehicle weighted equally; it applies to the pair's own model. **ensemble**: the training seeds as one mixture (mean of means; variance = mean of variances +
   variance of means), seed −1 in the results table. A calibrated row shares its raw row's mean, so its RMSE is the raw one.
 - Deterministic estimators have no uncertainty metrics of their own: n/a (their calibrated rows have intervals).
 - Bold: best; underlined: second best (RMSE, MaxError, NLL, CRPS, ECE: lowest; coverage: closest to nominal)."""

@@ -287,7 +287,7 @@ def run_scenario(config: RunConfig, scenario: BenchScenario, layout: res.Layout,
     pairs = [done[c.label, seed][1] for c in candidates for seed in config.seeds]
     if config.ensemble and val is None and split.val:
         val = dataset.frames(split.val)
-    ensembles, ensemble_diag = _ensembles(config, candidates, scenario, layout, val, test)
+    ensembles, ensemble_diag = _ensembles(config, candidates, scenario, layout, val, test, folds)
     table = res.concat([*frames, ensembles])
     res.write(table, layout.root)
     parts = report.breakdown(layout, context(config), config.seeds)
@@ -456,8 +456,13 @@ class FoldTask:
 
     def files(self) -> dict[str, Path]:
         layout = res.Layout(self.pair.root)
-        return {name: layout.pair(self.pair.cand.label, self.pair.seed, f".fold-{self.fold.name}{suffix}")
+        return {name: self.path(layout, self.pair.cand.label, self.pair.seed, self.fold, suffix)
                 for name, suffix in (("record", ".json"), ("arrays", ".npz"))}
+
+    @staticmethod
+    def path(layout: res.Layout, label: str, seed: int, fold: Fold, suffix: str) -> Path:
+        """``pairs/<label>-seed<k>.fold-<vehicles><suffix>``: a fold's record (.json) or its arrays (.npz)."""
+        return layout.pair(label, seed, f".fold-{fold.name}{suffix}")
 
 
 @dataclass(frozen=True)
@@ -559,7 +564,7 @@ def _reuse_fold(task: FoldTask, display: Display) -> bool:
 
 def fit_fold(task: FoldTask, display: Display | None = None) -> list[str]:
     """Train one cross-vehicle fold (in this process or a worker) and store its prediction of the fold's validation
-    vehicles with their truths and run ids (float32, like the pairs' stored predictions); its record last. No test frame is read."""
+    vehicles with their truths and run ids (:func:`benchmark.uncertainty.save_fold`); its record last. No test frame is read."""
     pair, fold = task.pair, task.fold
     _register(pair.cand.estimator, pair.origin)
     train, val = _frames(pair.dataset, (fold.train, fold.val, ()), ("train", "val"))
@@ -571,12 +576,8 @@ def fit_fold(task: FoldTask, display: Display | None = None) -> list[str]:
     else:
         est.fit(train, val)
     fit_s = time.perf_counter() - t0
-    pred = est.predict(val)
-    run_ids, run_index = np.unique(val[RUN_KEY].to_numpy(dtype=str), return_inverse=True)
-    arrays = {"mean": pred.mean.astype(np.float32), "truth": val[list(TARGETS)].to_numpy(np.float32), "run_ids": run_ids,
-              "run_index": run_index.astype(np.int32), **({} if pred.std is None else {"std": pred.std.astype(np.float32)})}
     files = task.files()
-    fileio.atomic_write(files["arrays"], lambda tmp: np.savez(tmp, **arrays))
+    uncertainty.save_fold(files["arrays"], val[list(TARGETS)].to_numpy(float), est.predict(val), val[RUN_KEY].to_numpy(dtype=str))
     res.write_json({"label": pair.cand.label, "seed": pair.seed, "fingerprint": task.fingerprint, "fold": fold.to_dict(), "fit_s": fit_s,
                     "fit_record": _fit_record(est), "files_sha256": {"arrays": sha256_file(files["arrays"])}}, files["record"])
     note = _stop_note(est)
@@ -589,9 +590,7 @@ def _fold_scores(task: FoldTask) -> tuple[np.ndarray, estimators.Prediction, np.
     record = json.loads(files["record"].read_text())
     if record.get("fingerprint") != task.fingerprint or sha256_file(files["arrays"]) != record["files_sha256"]["arrays"]:
         raise RuntimeError(f"{task.tag}: {files['arrays']} changed between its training and the pair's scoring")
-    with np.load(files["arrays"]) as f:
-        std = f["std"].astype(float) if "std" in f.files else None
-        return f["truth"].astype(float), estimators.Prediction(f["mean"].astype(float), std), f["run_ids"][f["run_index"]]
+    return uncertainty.load_fold(files["arrays"])
 
 
 _FRAMES: dict[tuple[str, str, tuple[str, ...]], pd.DataFrame] = {}
@@ -716,9 +715,10 @@ ENSEMBLE_SEED = -1  # the seed column of an ensemble's rows: every training seed
 
 
 def _ensembles(config: RunConfig, candidates: Sequence[Candidate], scenario: BenchScenario, layout: res.Layout,
-               val: pd.DataFrame | None, test: pd.DataFrame) -> tuple[pd.DataFrame, dict[str, np.ndarray]]:
+               val: pd.DataFrame | None, test: pd.DataFrame, folds: Sequence[Fold] = ()) -> tuple[pd.DataFrame, dict[str, np.ndarray]]:
     """With ``config.ensemble`` and several seeds: every candidate's seeds as one ensemble, calibrated on validation
-    (:func:`benchmark.uncertainty.ensemble_variants`); its results rows and reliability / PIT diagnostics."""
+    (and across vehicles with ``folds``, each fold's seeds as one ensemble: :func:`benchmark.uncertainty.ensemble_variants`);
+    its results rows and reliability / PIT diagnostics."""
     if not config.ensemble or len(config.seeds) < 2 or val is None or not len(val):
         return res.frame([]), {}
     truth = test[list(TARGETS)].to_numpy(float)
@@ -727,7 +727,8 @@ def _ensembles(config: RunConfig, candidates: Sequence[Candidate], scenario: Ben
     diag: dict[str, np.ndarray] = {}
     for cand in candidates:
         paths = [layout.pair(cand.label, seed, uncertainty.SUFFIX) for seed in config.seeds]
-        dists = uncertainty.ensemble_variants(cand.label, paths, val_truth, val_runs)
+        fold_paths = [[FoldTask.path(layout, cand.label, seed, fold, ".npz") for seed in config.seeds] for fold in folds]
+        dists = uncertainty.ensemble_variants(cand.label, paths, val_truth, val_runs, fold_paths)
         rows += uncertainty.score_variants(truth, test[VEHICLE_KEY].to_numpy(), dists, errors=(cand.label + uncertainty.ENSEMBLE,),
                                            estimator=cand.label, scenario=scenario.name, split=config.split, seed=ENSEMBLE_SEED)
         diag.update(uncertainty.diagnostics(truth, dists))

@@ -146,7 +146,24 @@ def load_predictions(path: Path, part: str) -> Prediction:
         return Prediction(f[f"{part}_mean"].astype(float), std)
 
 
-def ensemble_variants(label: str, paths: Sequence[Path], val_truth: np.ndarray, val_runs: np.ndarray) -> dict[str, Predictive]:
+def save_fold(path: Path, truth: np.ndarray, pred: Prediction, runs: np.ndarray) -> Path:
+    """A cross-vehicle fold's prediction of its held-out vehicles with their truths and run ids (float32, like the
+    pairs' stored predictions; run ids as a table and an index), written atomically."""
+    run_ids, run_index = np.unique(np.asarray(runs).astype(str), return_inverse=True)
+    arrays = {"mean": pred.mean.astype(np.float32), "truth": np.asarray(truth, np.float32), "run_ids": run_ids,
+              "run_index": run_index.astype(np.int32), **({} if pred.std is None else {"std": pred.std.astype(np.float32)})}
+    return fileio.atomic_write(path, lambda tmp: np.savez(tmp, **arrays))
+
+
+def load_fold(path: Path) -> tuple[np.ndarray, Prediction, np.ndarray]:
+    """A fold file's (truths, prediction, run ids), float64 again (:func:`save_fold`)."""
+    with np.load(path) as f:
+        std = f["std"].astype(float) if "std" in f.files else None
+        return f["truth"].astype(float), Prediction(f["mean"].astype(float), std), f["run_ids"][f["run_index"]]
+
+
+def ensemble_variants(label: str, paths: Sequence[Path], val_truth: np.ndarray, val_runs: np.ndarray,
+                      folds: Sequence[Sequence[Path]] = ()) -> dict[str, Predictive]:
     """The seed ensemble of one candidate (one stored pair per seed) and its calibrations on the validation runs;
     empty where the seeds do not differ (static, SLLM, EKF: the seed changes nothing), or for a point estimator with
     fewer than :data:`MIN_POINT_SEEDS` seeds: its only spread is the seeds' disagreement, which two seeds estimate
@@ -159,4 +176,11 @@ def ensemble_variants(label: str, paths: Sequence[Path], val_truth: np.ndarray, 
     val, test = ensemble(vals), ensemble(tests)
     if not (np.all(val.std > 0.0) and np.all(test.std > 0.0)):
         return {}
-    return variants(label + ENSEMBLE, test, fit_calibrators(val_truth, val, val_runs))
+    calibrators = fit_calibrators(val_truth, val, val_runs)
+    if folds:  # per fold, every seed's file: the fold's ensemble prediction of its held-out vehicles
+        scores = [(val_truth, val, val_runs)]
+        for fold in folds:
+            seeds = [load_fold(p) for p in fold]
+            scores.append((seeds[0][0], ensemble([pred for _, pred, _ in seeds]), seeds[0][2]))
+        calibrators[CROSS_VEHICLE] = fit_cross_vehicle(scores)
+    return variants(label + ENSEMBLE, test, calibrators)

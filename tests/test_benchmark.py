@@ -168,6 +168,45 @@ def test_resume_reuses_finished_pairs(smoke: tuple[list[str], Path, str]) -> Non
     pd.testing.assert_frame_equal(before[keep].reset_index(drop=True), after[after.estimator != name].reset_index(drop=True))
 
 
+@pytest.mark.slow
+def test_unseen_vehicle_calibrates_across_held_out_vehicles(tmp_path: Path) -> None:
+    """Three vehicles: one tested, one validating, one fold; every pair is trained once more on the fold (never on a
+    test run) and gets +xv-conformal rows from the pooled held-out scores, the seed ensembles too. Switching the folds
+    off rescores the pairs without training them; switching them on again reuses the stored folds."""
+    names = ["static", "ekf", "bpinn"]
+    args = ["run", "--scenario", "emergency", "--preset", "smoke", "--split", "unseen-vehicle", "--vehicles",
+            "city_car,compact,sports_coupe", "--estimators", ",".join(names), "--seeds", "2", "--ensemble",
+            "--out", str(tmp_path / "out"), "--data-dir", str(tmp_path / "data")]
+    result = runner.invoke(app, args)
+    assert result.exit_code == 0, f"{result.output}\n{result.exception!r}"
+    out = tmp_path / "out"
+    splits = json.loads((out / "splits.json").read_text())
+    held = {run.split("/")[2] for run in splits["test"]} | set(splits["val_vehicles"])
+    fold_vehicle = ({"city_car", "compact", "sports_coupe"} - held).pop()
+    assert [f["val_vehicles"] for f in splits["cross_vehicle_folds"]] == [[fold_vehicle]]
+    table = res.read(out / res.PARQUET_NAME)
+    for name in names:
+        for seed in (0, 1):
+            record = json.loads((out / "pairs" / f"{name}-seed{seed}.fold-{fold_vehicle}.json").read_text())
+            assert not set(record["fold"]["train"]) & set(splits["test"])
+            assert {run.split("/")[2] for run in record["fold"]["train"]} == set(splits["val_vehicles"])  # the split's validating car trains the fold
+            assert {run.split("/")[2] for run in record["fold"]["val"]} == {fold_vehicle}
+            cal = uncertainty.load_calibrators(out / "pairs" / f"{name}-seed{seed}{uncertainty.SUFFIX}")
+            assert cal[uncertainty.CROSS_VEHICLE].runs == len(splits["val"]) + len(record["fold"]["val"])
+        rows = table[(table.estimator == f"{name}+xv-conformal") & (table.vehicle == res.ALL) & (table.wheel == res.ALL)]
+        assert {"coverage_95", "width_95", "crps", "ece"} <= set(rows.metric) and set(rows.seed) == {0, 1}
+    assert "bpinn-ensemble+xv-conformal" in set(table.estimator)
+    off = runner.invoke(app, [*args, "--no-cross-vehicle"])
+    assert off.exit_code == 0, off.output
+    rescored = set(re.findall(r"\] (\S+) seed (\d): fit reused, scoring again", off.output))
+    assert rescored == {(n, k) for n in names for k in "01"} and "trained" not in off.output
+    assert not res.read(out / res.PARQUET_NAME).estimator.str.endswith("+xv-conformal").any()
+    again = runner.invoke(app, args)
+    assert again.exit_code == 0, again.output
+    assert set(re.findall(r"\] (\S+) seed \d fold \S+: reused", again.output)) == set(names) and "trained" not in again.output
+    pd.testing.assert_frame_equal(res.read(out / res.PARQUET_NAME), table)
+
+
 @pytest.mark.parametrize(("args", "valid"), [
     (["run", "--scenario", "rally"], "valid: normal, emergency, fs-figure8, fs-ellipse, all"),
     (["run", "--preset", "huge"], "valid: smoke, default, paper"),

@@ -90,6 +90,49 @@ def test_every_run_weighs_the_same_and_the_finite_sample_correction() -> None:
     assert cal.q[-1].tolist() == [19.0] * 4  # beyond n / (n + 1): capped at the largest score
 
 
+def test_every_group_weighs_the_same_then_every_run_in_it() -> None:
+    # vehicle a: runs r1 (2 samples), r2 (1 sample); vehicle b: run r3 (3 samples)
+    runs = np.array(["r1", "r1", "r2", "r3", "r3", "r3"])
+    groups = np.array(["a", "a", "a", "b", "b", "b"])
+    np.testing.assert_allclose(run_weights(runs, groups), [1 / 8, 1 / 8, 1 / 4, 1 / 6, 1 / 6, 1 / 6])
+    np.testing.assert_allclose(run_weights(runs), [1 / 6, 1 / 6, 1 / 3, 1 / 9, 1 / 9, 1 / 9])
+    with pytest.raises(CalibrationError, match="5 group labels for 6 samples"):
+        run_weights(runs, groups[:5])
+
+
+def test_cross_vehicle_conformal_covers_a_new_vehicle_as_the_held_out_vehicles_grow() -> None:
+    """Vehicles differ in error scale (lognormal, sd 0.5 of the log), drawn once per vehicle of 10 runs of 50
+    samples. Calibrated on G held-out vehicles pooled (each weighing the same), 95 % intervals cover a new
+    vehicle at 95 % on average with G = 20; one validation vehicle undercovers on average (0.88 here): the
+    benchmark's single validation car is one draw of this spread."""
+    rng = np.random.default_rng(11)
+
+    def vehicle(name: str) -> tuple[np.ndarray, np.ndarray]:
+        scale = np.exp(rng.normal(0.0, 0.5))
+        runs = np.repeat([f"{name}/{r}" for r in range(10)], 50)
+        return scale * rng.standard_normal((len(runs), 4)), runs
+
+    mean_coverage = {}
+    for g in (1, 20):
+        coverage = []
+        for trial in range(200):
+            held_out = [vehicle(f"v{trial}-{k}") for k in range(g)]
+            y, runs = np.concatenate([v[0] for v in held_out]), np.concatenate([v[1] for v in held_out])
+            cal = Calibrator.fit(y, Prediction(np.zeros_like(y)), runs, "conformal", groups=np.repeat(np.arange(g), 500))
+            test, _ = vehicle(f"t{trial}")
+            coverage.append(metrics.interval_coverage(test, cal.apply(Prediction(np.zeros_like(test))), 0.95)[0])
+        mean_coverage[g] = np.mean(coverage)
+    assert mean_coverage[20] == pytest.approx(0.95, abs=0.02)
+    assert mean_coverage[1] < 0.92
+    # without groups a long vehicle would dominate; with them each vehicle weighs 1/3 whatever its length
+    y = np.concatenate([np.full((900, 4), 1.0), np.full((50, 4), 2.0), np.full((50, 4), 3.0)])
+    runs = np.arange(1000)
+    groups = np.repeat([0, 1, 2], [900, 50, 50])
+    level = np.flatnonzero(np.isclose(GRID, 0.50))[0]
+    assert Calibrator.fit(y, Prediction(np.zeros_like(y)), runs, "conformal", groups=groups).q[level, 0] == 2.0
+    assert Calibrator.fit(y, Prediction(np.zeros_like(y)), runs, "conformal").q[level, 0] == 1.0
+
+
 def test_calibrator_refuses_bad_validation_input_in_one_line() -> None:
     good = Prediction(np.zeros((3, 4)))
     for truth, pred, runs, method, match in [
@@ -241,3 +284,23 @@ def test_seed_ensembles_skip_identical_seeds_and_two_seed_point_estimators(tmp_p
     assert set(three) == {"pinn-ensemble", "pinn-ensemble+conformal", "pinn-ensemble+scaled"}
     probabilistic = [Prediction(p.mean, np.ones((200, 4))) for p in points[:2]]
     assert "lstm-ensemble+conformal" in uncertainty.ensemble_variants("lstm", pairs("b", probabilistic), truth, runs)
+
+
+def test_seed_ensembles_calibrate_across_vehicles_on_each_folds_ensemble(tmp_path) -> None:
+    from benchmark import uncertainty
+
+    rng = np.random.default_rng(7)
+    truth, runs = rng.normal(size=(200, 4)), np.repeat(np.arange(10), 20)
+    preds = [Prediction(rng.normal(size=(200, 4)), np.ones((200, 4))) for _ in range(2)]
+    paths = [uncertainty.save_pair(tmp_path / f"pair{k}.npz", {}, p, p, {}) for k, p in enumerate(preds)]
+    fold_truth, fold_runs = 3.0 * rng.normal(size=(100, 4)), np.repeat([f"f{r}" for r in range(5)], 20)
+    fold_preds = [Prediction(rng.normal(size=(100, 4)), np.ones((100, 4))) for _ in range(2)]
+    folds = [[uncertainty.save_fold(tmp_path / f"fold{k}.npz", fold_truth, p, fold_runs) for k, p in enumerate(fold_preds)]]
+    dists = uncertainty.ensemble_variants("lstm", paths, truth, runs, folds)
+    assert set(dists) == {"lstm-ensemble", "lstm-ensemble+conformal", "lstm-ensemble+scaled", "lstm-ensemble+xv-conformal"}
+    f32 = [Prediction(p.mean.astype(np.float32).astype(float), p.std) for p in fold_preds]  # the fold files are float32
+    expected = uncertainty.fit_cross_vehicle([(truth, ensemble(preds), runs),
+                                              (fold_truth.astype(np.float32).astype(float), ensemble(f32), fold_runs)])
+    xv = dists["lstm-ensemble+xv-conformal"]
+    np.testing.assert_allclose(xv.q, expected.q, rtol=1e-5)  # the pairs' stored predictions are float32 too
+    assert xv.half_width(0.95).mean() > dists["lstm-ensemble+conformal"].half_width(0.95).mean()  # the wider fold vehicle counts

@@ -7,7 +7,7 @@ import itertools
 import pandas as pd
 import pytest
 
-from benchmark.splits import SPLITS, SplitConfig, SplitError, check_kind, make_split
+from benchmark.splits import SPLITS, SplitConfig, SplitError, check_kind, make_split, vehicle_folds
 
 
 def _runs(vehicles: list[str], scenarios: list[str], seeds: int) -> pd.DataFrame:
@@ -93,6 +93,22 @@ def test_unseen_vehicle_split_of_two_vehicles_validates_by_seed() -> None:
     assert split.val_vehicles == () and len(split.val_seeds) == 2 and len(split.test) == 6
     assert set(by_id.loc[list(split.val), "vehicle"]) == set(by_id.loc[list(split.train), "vehicle"])
     assert set(by_id.loc[list(split.val), "seed"]) == set(split.val_seeds)
+
+
+def test_cross_vehicle_folds_hold_out_every_other_non_test_vehicle_once() -> None:
+    runs = _runs(["city_car", "compact", "pickup", "minivan", "sedan"], ["a", "b"], 3)
+    split = make_split(runs, "unseen-vehicle", SplitConfig(test_vehicles=("pickup",), val_vehicles=("compact",)))
+    folds = vehicle_folds(runs, split)
+    assert [f.val_vehicles for f in folds] == [("city_car",), ("minivan",), ("sedan",)]
+    by_id = runs.set_index("run_id")
+    for fold in folds:
+        assert set(by_id.loc[list(fold.val), "vehicle"]) == set(fold.val_vehicles) and len(fold.val) == 6
+        assert set(by_id.loc[list(fold.train), "vehicle"]) == {"city_car", "compact", "minivan", "sedan"} - set(fold.val_vehicles)
+        assert set(fold.train) | set(fold.val) == set(split.train) | set(split.val)  # never a test run
+    two = make_split(runs, "unseen-vehicle", SplitConfig(test_vehicles=("pickup",), val_vehicles=("compact", "sedan")))
+    assert [f.val_vehicles for f in vehicle_folds(runs, two)] == [("city_car", "minivan")]
+    assert vehicle_folds(runs, make_split(runs, "runs", SplitConfig())) == ()  # validation by seed: nothing to rotate
+    assert vehicle_folds(_runs(["a", "b"], ["x"], 6), make_split(_runs(["a", "b"], ["x"], 6), "unseen-vehicle", SplitConfig())) == ()
 
 
 def test_named_test_vehicles_and_reproducibility() -> None:
