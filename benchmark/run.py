@@ -568,14 +568,7 @@ def fit_fold(task: FoldTask, display: Display | None = None) -> list[str]:
     pair, fold = task.pair, task.fold
     _register(pair.cand.estimator, pair.origin)
     train, val = _frames(pair.dataset, (fold.train, fold.val, ()), ("train", "val"))
-    est = estimators.create(pair.cand.estimator, **pair.overrides)
-    t0 = time.perf_counter()
-    if display is not None:
-        with display.training(f"{task.tag}: training") as progress:
-            est.fit(train, val, progress=progress)
-    else:
-        est.fit(train, val)
-    fit_s = time.perf_counter() - t0
+    est, fit_s = _train(pair, train, val, task.tag, display)
     files = task.files()
     uncertainty.save_fold(files["arrays"], val[list(TARGETS)].to_numpy(float), est.predict(val), val[RUN_KEY].to_numpy(dtype=str))
     res.write_json({"label": pair.cand.label, "seed": pair.seed, "fingerprint": task.fingerprint, "fold": fold.to_dict(), "fit_s": fit_s,
@@ -610,20 +603,27 @@ def _frames(dataset: Dataset, split: tuple[tuple[str, ...], tuple[str, ...], tup
     return out
 
 
+def _train(task: PairTask, train: pd.DataFrame, val: pd.DataFrame | None, tag: str,
+           display: Display | None) -> tuple[estimators.Estimator, float]:
+    """The pair's estimator, created with its overrides and fitted on ``train`` / ``val`` (with the display's progress
+    if any), and the fit's wall time (s)."""
+    est = estimators.create(task.cand.estimator, **task.overrides)
+    t0 = time.perf_counter()
+    if display is not None:
+        with display.training(f"{tag}: training") as progress:
+            est.fit(train, val, progress=progress)
+    else:
+        est.fit(train, val)
+    return est, time.perf_counter() - t0
+
+
 def fit_pair(task: PairTask, data: tuple[pd.DataFrame, pd.DataFrame | None] | None = None,
              display: Display | None = None) -> tuple[Fitted, list[str]]:
     """Train one pair on its training and validation frames (in this process or a worker) and store its model; its
     checksum, timing and learning curve, and the lines it logged. No test frame is read here."""
     _register(task.cand.estimator, task.origin)
     train, val = data if data is not None else _frames(task.dataset, task.split, ("train", "val"))
-    est = estimators.create(task.cand.estimator, **task.overrides)
-    t0 = time.perf_counter()
-    if display is not None:
-        with display.training(f"{task.tag}: training") as progress:
-            est.fit(train, val, progress=progress)
-    else:
-        est.fit(train, val)
-    fit_s = time.perf_counter() - t0
+    est, fit_s = _train(task, train, val, task.tag, display)
     model = est.save(_pair_files(task)["model"])
     fitted = Fitted(sha256_file(model), fit_s, _fit_record(est), _stop_note(est))
     return fitted, [f"{task.tag}: trained ({fit_s:.1f} s{fitted.note}{'' if display is not None else f', worker {os.getpid()}'})"]
