@@ -17,7 +17,9 @@ Then the simulator (full vehicle vs bare ``mj_step``, real-time factor:
 preset's ``emergency`` runs of its vehicles at ``GENERATION_DURATIONS_S`` on one worker, their
 efficiency (simulated s per worker CPU s over the full-step rate of the same vehicles measured
 here, :func:`datagen.generate.generation_efficiency`), and the wall-clock rate on
-``SCALING_WORKERS`` local processes and Ray workers against one worker. The 1-minute load average
+``SCALING_WORKERS`` local processes and Ray workers against one worker, beside the machine's ceiling for
+that speedup (:func:`datagen.generate.step_scaling`: the full step's rate per CPU second with every worker
+stepping at once over its rate alone, times the workers). The 1-minute load average
 is recorded: on a shared machine wall times include waiting for a core.
 """
 
@@ -125,7 +127,7 @@ def measure_generation(vehicles: tuple[str, ...], log: Callable[[str], None], du
     here first. Scaling: simulated s per wall s on ``workers`` workers over one worker process, the same job of
     ``SCALING_SEEDS`` seeds of the longest runs; Ray is started before its timing (its workers start within it, as
     the pool's processes do)."""
-    from datagen.generate import generation_efficiency, measure_throughput, ray_session, step_rates
+    from datagen.generate import generation_efficiency, measure_throughput, ray_session, step_rates, step_scaling
 
     selection = ",".join(vehicles)
     log(f"timing the full step of {selection}")
@@ -146,6 +148,8 @@ def measure_generation(vehicles: tuple[str, ...], log: Callable[[str], None], du
     scaling: dict[str, Any] = {"workers": workers, "duration_s": longest, "seeds": SCALING_SEEDS,
                                "one_worker": single.to_dict(),
                                "process": {**pool.to_dict(), "speedup": pool.sim_s_per_wall_s / one}}
+    log(f"timing the full step of {vehicles[0]} on 1 and on {workers} processes at once (the machine's scaling ceiling)")
+    scaling["step_ceiling"] = step_scaling(vehicles[0], workers)
     log(f"timing dataset generation on {workers} Ray workers ({SCALING_SEEDS} seeds, {longest:g} s runs)")
     try:
         with ray_session(None, workers):
@@ -184,6 +188,10 @@ def tables(result: dict[str, Any]) -> list[Table]:
     for label, r, eff, speedup in rows:
         gen.add_row(label, str(r["workers"]), str(r["runs"]), f"{r['simulated_s']:.1f}", f"{r['wall_s']:.1f}", f"{r['sim_s_per_wall_s']:.2f}",
                     f"{r['sim_s_per_run_cpu_s']:.2f}", eff, speedup, f"{r['load_average']:.1f}")
+    ceiling = sc.get("step_ceiling")
+    if ceiling is not None:
+        gen.add_row(f"full step alone / {ceiling['workers']} at once", str(ceiling["workers"]), "", "", "", "", "", "",
+                    f"{ceiling['speedup_ceiling']:.2f}x (ceiling)", "")
     for table in (est, sim, gen):  # the row names (first column) are never cut or wrapped
         first = table.columns[0]
         first.no_wrap, first.min_width = True, max(len(str(c)) for c in [first.header, *first.cells])

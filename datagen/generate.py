@@ -657,6 +657,41 @@ def step_rates(vehicles: list[str] | tuple[str, ...], steps: int = 3000, repeats
     return {v.name: measure(v, steps=steps, repeats=repeats).full_steps_per_cpu_s for v in loaded}
 
 
+STEP_WINDOW_S = 5.0  # length of each common stepping window of :func:`step_scaling`
+STEP_START_S = 6.0  # a window opens this long after the pool is asked (spawn, imports, compile: about 2-4 s)
+STEP_ROUNDS = 3  # alone / together alternations: the host's speed drifts by 20 % within minutes, alternating cancels the drift
+
+
+def _window_rate(task: tuple[str, float, float]) -> tuple[float, float]:
+    name, start, seconds = task
+    from suspension_sim.perf import steps_per_cpu_s_in_window
+
+    return steps_per_cpu_s_in_window(load_vehicle(name), start, seconds)
+
+
+def step_scaling(vehicle: str, workers: int, seconds: float = STEP_WINDOW_S, rounds: int = STEP_ROUNDS) -> dict[str, Any]:
+    """The machine's ceiling for ``workers``-process generation: the full-step rate per CPU second of one worker
+    process alone and of ``workers`` processes stepping in the same wall-clock window, alternated ``rounds`` times;
+    ``ratio`` (the mean rate together over the mean alone) times ``workers`` is the speedup the step itself allows
+    when every core is busy (shared caches, memory bandwidth, the host's other tenants). ``late_s``: how late the
+    latest process opened its window (0 when the start margin sufficed)."""
+    rates: dict[str, list[float]] = {"alone": [], "together": []}
+    late = 0.0
+    for _ in range(rounds):
+        for key, n in (("alone", 1), ("together", workers)):
+            start = time.time() + STEP_START_S
+            results = [r for _, r in process_map(_window_rate, [(vehicle, start, seconds)] * n, n, order=lambda t: 0)]
+            failed = next((r for r in results if isinstance(r, BaseException)), None)
+            if failed is not None:
+                raise failed
+            rates[key] += [rate for rate, _ in results]
+            late = max(late, *(lag for _, lag in results))
+    ratio = (sum(rates["together"]) / len(rates["together"])) / (sum(rates["alone"]) / len(rates["alone"]))
+    return {"vehicle": vehicle, "workers": workers, "window_s": seconds, "rounds": rounds,
+            "alone_steps_per_cpu_s": rates["alone"], "together_steps_per_cpu_s": rates["together"], "late_s": late,
+            "ratio": ratio, "speedup_ceiling": workers * ratio}
+
+
 def generation_efficiency(result: GenerateResult, full_steps_per_s: dict[str, float]) -> float:
     """Simulated s per worker CPU s over the full-step rate (steps per CPU s / 1000, :func:`step_rates`) of the same vehicles: the CPU the
     runs' steps alone take (simulated s x 1000 / steps/s per vehicle) over the CPU the runs took. 1: generation

@@ -57,3 +57,24 @@ def measure(vehicle: Vehicle, steps: int = 5000, repeats: int = 3, model: mujoco
         bare_cpu.append(steps / max(time.process_time() - c0, 1e-9))
     f, b = max(full), max(bare)
     return PerfResult(vehicle.name, f, b, f / b, f * sim.dt, max(full_cpu), max(bare_cpu))
+
+
+def steps_per_cpu_s_in_window(vehicle: Vehicle, start_epoch_s: float, seconds: float, chunk: int = 1000) -> tuple[float, float]:
+    """Full steps (recorded, as :func:`measure`) per CPU second of this process, stepped from the wall-clock instant
+    ``start_epoch_s`` (``time.time()``) for ``seconds``, and how late the window started (s): processes given one
+    window step at the same time (the 2-worker ceiling of ``bench perf``)."""
+    sim = Simulator(vehicle, RoadSpec(iso_class="C", length_m=256.0, width_m=12.8, seed=0))
+    sim.reset(speed_m_per_s=20.0)
+    sim.step(10)  # compile and warm up
+    sensors = np.empty((chunk, sim.model.nsensordata))
+    tires = np.empty((chunk,) + sim.tire_state.shape)
+    late = time.time() - start_epoch_s
+    if late < 0:
+        time.sleep(-late)
+    steps, c0 = 0, time.process_time()
+    while time.time() < start_epoch_s + seconds:
+        if steps % 5000 == 0:  # 100 m at 20 m/s: back to the start before the road ends
+            sim.reset(speed_m_per_s=20.0)
+        sim.step_recording(chunk, sensors, tires)
+        steps += chunk
+    return steps / max(time.process_time() - c0, 1e-9), max(late, 0.0)

@@ -59,3 +59,16 @@ def test_a_busy_worker_ends_when_its_parent_is_killed(tmp_path: Path) -> None:
         parent.kill()
         if marker.exists() and marker.read_text() and _alive(int(marker.read_text())):
             os.kill(int(marker.read_text()), signal.SIGKILL)
+
+
+def test_step_scaling_times_every_worker_in_one_window(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The scaling ceiling of ``bench perf``: one rate per process and round, and the ratio the mean rate together
+    over the mean alone (no speed is asserted)."""
+    from datagen import generate
+
+    monkeypatch.setattr(generate, "STEP_START_S", 4.0)
+    r = generate.step_scaling("compact", 2, seconds=0.3, rounds=1)
+    assert len(r["alone_steps_per_cpu_s"]) == 1 and len(r["together_steps_per_cpu_s"]) == 2
+    assert all(rate > 0 for rate in [*r["alone_steps_per_cpu_s"], *r["together_steps_per_cpu_s"]])
+    assert r["ratio"] == pytest.approx(sum(r["together_steps_per_cpu_s"]) / 2 / r["alone_steps_per_cpu_s"][0])
+    assert r["speedup_ceiling"] == pytest.approx(2 * r["ratio"])
