@@ -812,8 +812,12 @@ def _tagged(display: Display, scenario: BenchScenario) -> Callable[[str], None]:
     return lambda line: display.log(f"[{scenario.name}] {line}")
 
 
+def _pair_of(task: PairTask | FoldTask) -> PairTask:
+    return task.pair if isinstance(task, FoldTask) else task
+
+
 def _fit_job(task: PairTask | FoldTask) -> tuple[Fitted | None, list[str]]:
-    pair = task.pair if isinstance(task, FoldTask) else task
+    pair = _pair_of(task)
     _in_worker(pair.dataset, pair.cand.estimator, pair.origin)
     return (None, fit_fold(task)) if isinstance(task, FoldTask) else fit_pair(task)
 
@@ -849,17 +853,14 @@ def _fit_pairs(tasks: list[PairTask | FoldTask], config: RunConfig, display: Dis
                              else fit_pair(task, data, display))  # type: ignore[arg-type]
             for line in lines:
                 display.log(line)
-            pair = task.pair if isinstance(task, FoldTask) else task
-            yield (pair.cand.label, pair.seed), fitted
+            yield (_pair_of(task).cand.label, _pair_of(task).seed), fitted
         return
     n_folds = sum(isinstance(t, FoldTask) for t in tasks)
     what = f"training {len(tasks) - n_folds} pairs" + (f" and {n_folds} cross-vehicle folds" if n_folds else "")
-    first = tasks[0].pair if isinstance(tasks[0], FoldTask) else tasks[0]
-    for task, (fitted, lines) in _parallel_map(_fit_job, tasks, config, _tagged(display, first.scenario), what):
+    for task, (fitted, lines) in _parallel_map(_fit_job, tasks, config, _tagged(display, _pair_of(tasks[0]).scenario), what):
         for line in lines:
             display.log(line)
-        pair = task.pair if isinstance(task, FoldTask) else task
-        yield (pair.cand.label, pair.seed), fitted
+        yield (_pair_of(task).cand.label, _pair_of(task).seed), fitted
 
 
 def _score_pairs(tasks: list[ScoreTask], config: RunConfig, display: Display,
