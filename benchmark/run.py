@@ -8,7 +8,8 @@ estimator and its full config), the estimator's ``fit_record`` (learning curve p
 reason ``converged``/``epoch_budget``/``time_cap``, :class:`estimators.base.FitRecord`; null for
 estimators without epochs) and the SHA-256 of the pair's files, written last; its model goes to
 ``models/``. A rerun reuses every pair whose record is present with the same fingerprint and whose
-files still have their checksums, unless ``force``; a damaged pair is trained again. The record
+files still have their checksums, unless ``force``; a damaged pair is trained again (scored again
+where only its scoring files are damaged and its model still has its checksum). The record
 also holds the fingerprint of the scoring (``score_fingerprint``: the fit's, and on the
 ``unseen-vehicle`` split those of its cross-vehicle folds): a pair whose fit is unchanged but whose
 scoring is not keeps its stored model (checked against its checksum) and is scored again.
@@ -890,7 +891,8 @@ def _reuse(record_path: Path, fingerprint: str, files: dict[str, Path], tag: str
            display: Display, score_fingerprint: str | None = None) -> tuple[dict[str, Any], pd.DataFrame] | None:
     """A finished pair's record and results rows, or None (train it): no record, another fingerprint (or scoring
     fingerprint: a record without one was scored on its fit alone), or a file missing, changed since it was written
-    or unreadable (it is trained again, with a line saying why)."""
+    or unreadable (a line says why; the pair is then trained again, or scored again where its model is intact:
+    :func:`_reuse_fit`)."""
     if not record_path.is_file():
         return None
     try:
@@ -898,7 +900,7 @@ def _reuse(record_path: Path, fingerprint: str, files: dict[str, Path], tag: str
         if not isinstance(record, dict):
             raise TypeError("not a JSON object")
     except (OSError, ValueError, TypeError) as exc:
-        display.log(f"{tag}: training again (its record is unreadable: {exc})")
+        display.log(f"{tag}: not reused (its record is unreadable: {exc})")
         return None
     if record.get("fingerprint") != fingerprint:
         return None
@@ -906,16 +908,16 @@ def _reuse(record_path: Path, fingerprint: str, files: dict[str, Path], tag: str
         return None
     expected = record.get("files_sha256")
     if not isinstance(expected, dict) or set(expected) != set(files):
-        display.log(f"{tag}: training again (its record has no file checksums)")
+        display.log(f"{tag}: not reused (its record has no file checksums)")
         return None
     for name, path in files.items():
         if not path.is_file() or sha256_file(path) != expected[name]:
-            display.log(f"{tag}: training again ({path.name} is missing or changed since it was written)")
+            display.log(f"{tag}: not reused ({path.name} is missing or changed since it was written)")
             return None
     try:
         rows = res.read(files["rows"])
     except (OSError, ValueError, pa.ArrowException) as exc:
-        display.log(f"{tag}: training again ({files['rows'].name} is unreadable: {' '.join(str(exc).split())})")
+        display.log(f"{tag}: not reused ({files['rows'].name} is unreadable: {' '.join(str(exc).split())})")
         return None
     display.log(f"{tag}: reused (finished earlier)")
     return record, rows

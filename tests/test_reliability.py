@@ -196,7 +196,7 @@ def test_item2_the_benchmark_trains_again_instead_of_loading_a_swapped_model(tin
     display = _Quiet()
     run(_config(out, cache), display)
     assert not marker.exists()
-    assert any("static seed 0: training again (static-seed0.pt is missing or changed" in line for line in display.lines)
+    assert any("static seed 0: not reused (static-seed0.pt is missing or changed" in line for line in display.lines)
 
 
 # --- 3. bench run locks --out -------------------------------------------------------------------
@@ -382,7 +382,8 @@ def test_item8_a_truncated_pair_file_is_trained_again(tiny, tmp_path):
         fh.truncate(100)
     display = _Quiet()
     table = run(_config(out, cache), display)
-    assert any("static seed 0: training again (static-seed0.parquet is missing or changed" in line for line in display.lines)
+    assert any("static seed 0: not reused (static-seed0.parquet is missing or changed" in line for line in display.lines)
+    assert any("static seed 0: fit reused, scoring again" in line for line in display.lines)  # its model is intact: not trained again
     pd.testing.assert_frame_equal(res.read(rows), res.read(out_src / "pairs" / "static-seed0.parquet"))
     pd.testing.assert_frame_equal(table, res.read(out_src / res.PARQUET_NAME))
     display = _Quiet()
