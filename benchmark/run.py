@@ -546,8 +546,7 @@ def _reuse_fit(task: PairTask, display: Display) -> Fitted | None:
         return None
     display.log(f"{task.tag}: fit reused, scoring again")
     fit_record = record.get("fit_record")
-    note = "" if fit_record is None else f", {fit_record['epochs']} epochs, {fit_record['stop_reason']}"
-    return Fitted(model_sha, float(record["fit_s"]), fit_record, note)
+    return Fitted(model_sha, float(record["fit_s"]), fit_record, _stop_note(fit_record))
 
 
 def _reuse_fold(task: FoldTask, display: Display) -> bool:
@@ -572,9 +571,10 @@ def fit_fold(task: FoldTask, display: Display | None = None) -> list[str]:
     est, fit_s = _train(pair, train, val, task.tag, display)
     files = task.files()
     uncertainty.save_fold(files["arrays"], val[list(TARGETS)].to_numpy(float), est.predict(val), val[RUN_KEY].to_numpy(dtype=str))
+    fit_record = _fit_record(est)
     res.write_json({"label": pair.cand.label, "seed": pair.seed, "fingerprint": task.fingerprint, "fold": fold.to_dict(), "fit_s": fit_s,
-                    "fit_record": _fit_record(est), "files_sha256": {"arrays": sha256_file(files["arrays"])}}, files["record"])
-    note = _stop_note(est)
+                    "fit_record": fit_record, "files_sha256": {"arrays": sha256_file(files["arrays"])}}, files["record"])
+    note = _stop_note(fit_record)
     return [f"{task.tag}: trained ({fit_s:.1f} s{note}{'' if display is not None else f', worker {os.getpid()}'})"]
 
 
@@ -626,7 +626,8 @@ def fit_pair(task: PairTask, data: tuple[pd.DataFrame, pd.DataFrame | None] | No
     train, val = data if data is not None else _frames(task.dataset, task.split, ("train", "val"))
     est, fit_s = _train(task, train, val, task.tag, display)
     model = est.save(_pair_files(task)["model"])
-    fitted = Fitted(sha256_file(model), fit_s, _fit_record(est), _stop_note(est))
+    fit_record = _fit_record(est)
+    fitted = Fitted(sha256_file(model), fit_s, fit_record, _stop_note(fit_record))
     return fitted, [f"{task.tag}: trained ({fit_s:.1f} s{fitted.note}{'' if display is not None else f', worker {os.getpid()}'})"]
 
 
@@ -683,10 +684,9 @@ def _fit_record(est: estimators.Estimator) -> dict[str, Any] | None:
     return None if record is None else record.to_dict()
 
 
-def _stop_note(est: estimators.Estimator) -> str:
-    """``, 23 epochs, converged`` for the log line of a learned estimator ('' otherwise)."""
-    record = getattr(est, "fit_record_", None)
-    return "" if record is None else f", {record.epochs} epochs, {record.stop_reason}"
+def _stop_note(record: dict[str, Any] | None) -> str:
+    """``, 23 epochs, converged`` for the log line of a learned estimator from its fit record (:func:`_fit_record`; '' for None)."""
+    return "" if record is None else f", {record['epochs']} epochs, {record['stop_reason']}"
 
 
 # ---------------------------------------------------------------------------------------------
