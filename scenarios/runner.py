@@ -2,10 +2,11 @@
 
 The model is compiled from the vehicle schema and the static wheel loads come from a settle of the
 same model on a flat road to rest (``Simulator.settle`` to ``SETTLE_VELOCITY_TOL`` and
-``SETTLE_ACCELERATION_TOL``, at most ``SETTLE_S``); both once per process and vehicle content (a
+``SETTLE_ACCELERATION_TOL``, at most ``SETTLE_S``, with ``SETTLE_DAMPING_N_S_PER_M`` on the chassis to get
+there sooner); both once per process and vehicle content (a
 worker keeps them across its runs: :func:`cache_info`), then the car starts rolling at the entry speed on the run's road. The
 driver runs every 10 physics steps (100 Hz) and holds its controls in between;
-``Simulator.step_recording`` fills preallocated buffers (sensors, tire truth, qpos, qvel).
+``Simulator.step_recording`` fills preallocated buffers (sensors, tire truth, qpos, the chassis velocity).
 
 Row k of every array describes the instant ``t_k = k dt``: MuJoCo evaluates the sensors and the
 tire kernel at the start of step k, and the generalised position recorded for row k is the state
@@ -36,16 +37,16 @@ import numpy as np
 
 from scenarios.driver import DRIVER_DT_S, VehicleState
 from scenarios.registry import Scenario, get
-from suspension_sim.mjcf import build_vehicle_xml
 from suspension_sim.rawrun import RawRun, sensor_slices
 from suspension_sim.road import Road, RoadSpec
-from suspension_sim.simulator import T_ABS, T_ESC, T_FZ, TIRE_COLUMNS, DivergedRunError, Simulator, raised_warnings
+from suspension_sim.simulator import T_ABS, T_ESC, T_FZ, TIRE_COLUMNS, DivergedRunError, Simulator, raised_warnings, schema_model
 from suspension_sim.vehicle import Vehicle
 
 ROLLOVER_TILT_RAD = math.radians(60.0)
 SETTLE_S = 3.0  # the longest settle; a car at rest earlier stops there (a compliant car: about 2.5 s)
 SETTLE_VELOCITY_TOL = 5e-4  # m/s, rad/s: every |qvel| below it ...
 SETTLE_ACCELERATION_TOL = 5e-3  # m/s^2, rad/s^2: ... and every |qacc| (static loads within 2e-4 of a 2 s settle)
+SETTLE_DAMPING_N_S_PER_M = 1.0e4  # added to the chassis while it settles (Simulator.settle): at rest in about 40 % of the time
 SETTLE_TRIES = 6  # settles of SETTLE_S, at most, until the loads carry the weight within SETTLED (a laden instance settles slower)
 SETTLED = 1e-4  # |sum of the static tire loads - m g| / (m g) at which the settle stops
 STATIC_LOAD_TOLERANCE = 0.01  # |sum of the static tire loads - m g| / (m g)
@@ -55,8 +56,9 @@ SPIN_MIN_SPEED_M_PER_S = 5.0  # body slip is only meaningful while the car moves
 
 @functools.lru_cache(maxsize=16)
 def compiled_vehicle(vehicle: Vehicle) -> tuple[mujoco.MjModel, np.ndarray]:
-    """The vehicle's model and its static wheel loads, built once per process (runs copy the model)."""
-    model = mujoco.MjModel.from_xml_string(build_vehicle_xml(vehicle))
+    """The vehicle's model (:func:`~suspension_sim.simulator.schema_model`) and its static wheel loads, built once
+    per process (runs copy the model)."""
+    model = schema_model(vehicle)
     return model, static_wheel_loads_N(vehicle, copy.deepcopy(model))
 
 
@@ -67,9 +69,10 @@ def _road(spec: RoadSpec) -> Road:
 
 
 def cache_info() -> dict[str, dict[str, int]]:
-    """Hits, misses and size of this process's caches: compiled vehicles (with their static loads) and roads."""
+    """Hits, misses and size of this process's caches: compiled models, vehicles (a model with its static loads) and roads."""
     return {name: {"hits": i.hits, "misses": i.misses, "size": i.currsize}
-            for name, i in (("vehicles", compiled_vehicle.cache_info()), ("roads", _road.cache_info()))}
+            for name, i in (("models", schema_model.cache_info()), ("vehicles", compiled_vehicle.cache_info()),
+                            ("roads", _road.cache_info()))}
 
 
 def static_wheel_loads_N(vehicle: Vehicle, model: mujoco.MjModel) -> np.ndarray:
@@ -77,7 +80,7 @@ def static_wheel_loads_N(vehicle: Vehicle, model: mujoco.MjModel) -> np.ndarray:
     sim = Simulator(vehicle, RoadSpec(iso_class=None), model)
     weight = sim.total_mass_kg * abs(float(sim.model.opt.gravity[2]))
     for _ in range(SETTLE_TRIES):  # a heavily laden instance drops far from the design height and settles slower
-        sim.settle(SETTLE_S, SETTLE_VELOCITY_TOL, SETTLE_ACCELERATION_TOL)
+        sim.settle(SETTLE_S, SETTLE_VELOCITY_TOL, SETTLE_ACCELERATION_TOL, SETTLE_DAMPING_N_S_PER_M)
         fz = sim.tire_state[:, T_FZ].copy()
         if raised_warnings(sim.data) or not np.isfinite(fz).all() or abs(fz.sum() - weight) <= SETTLED * weight:
             break
@@ -134,7 +137,7 @@ def simulate(vehicle: Vehicle, scenario: str | Scenario, seed: int, duration_s: 
     per_tick = round(DRIVER_DT_S / sim.dt)
     sensors = np.empty((rows, sim.model.nsensordata))
     qpos = np.empty((rows, sim.model.nq))
-    qvel = np.empty((rows, sim.model.nv))
+    qvel = np.empty((rows, 3))  # the chassis's linear velocity (world), the free joint's first three
     tires = np.empty((rows, 4, len(TIRE_COLUMNS)))
     controls = np.empty((rows, 3))
     cos_tilt = math.cos(ROLLOVER_TILT_RAD)

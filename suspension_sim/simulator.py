@@ -38,6 +38,8 @@ offsets of the Magic Formula set cancel on a symmetric car, as on a well-aligned
 
 from __future__ import annotations
 
+import copy
+import functools
 from dataclasses import dataclass
 
 import mujoco
@@ -54,6 +56,7 @@ from suspension_sim.tire import magic_formula, mf_forces, params_array
 from suspension_sim.vehicle import Vehicle
 
 SETTLE_CHECK_S = 0.05  # how often Simulator.settle checks for rest
+SETTLE_GYRATION_M2 = 0.5  # m^2: Simulator.settle's rotational damping of the chassis per unit of its translational
 
 # Columns of the per-tire truth array (Simulator.tire_state), SI units.
 TIRE_COLUMNS = ("fz_N", "fx_N", "fy_N", "mz_Nm", "kappa", "alpha_rad", "contact_x_m", "contact_y_m",
@@ -290,6 +293,14 @@ def _damper(tables: np.ndarray, i: int, v: float) -> float:
     return frc[k - 1] + s * (frc[k] - frc[k - 1])
 
 
+@functools.lru_cache(maxsize=16)
+def schema_model(vehicle: Vehicle) -> mujoco.MjModel:
+    """The vehicle's model compiled from the MJCF its schema builds in memory, once per process and vehicle
+    content (an as-built instance's runs, its settle and its scenario's calibration drives share it). A
+    :class:`Simulator` edits its model: give it a copy (``copy.deepcopy``)."""
+    return mujoco.MjModel.from_xml_string(build_vehicle_xml(vehicle))
+
+
 def compile_model(vehicle: Vehicle) -> mujoco.MjModel:
     """The vehicle's MuJoCo model from its MJCF folder (:func:`~suspension_sim.mjcf.model_dir`); from the schema
     in memory if that folder cannot be written or its file does not compile."""
@@ -338,8 +349,8 @@ class Simulator:
 
     @classmethod
     def from_schema(cls, vehicle: Vehicle, road: Road | RoadSpec | None = None) -> "Simulator":
-        """Build the MJCF in memory from the schema instead of loading the committed file."""
-        return cls(vehicle, road, mujoco.MjModel.from_xml_string(build_vehicle_xml(vehicle)))
+        """Build the MJCF in memory from the schema instead of loading the committed file (:func:`schema_model`)."""
+        return cls(vehicle, road, copy.deepcopy(schema_model(vehicle)))
 
     def _build_tables(self) -> None:
         m, v = self.model, self.vehicle
@@ -470,32 +481,49 @@ class Simulator:
                        qvel: np.ndarray | None = None) -> None:
         """Advance ``n`` steps, writing each step's rows into the buffers (all at the same instant).
 
-        Row k holds the state at the start of step k (``qpos``, ``qvel`` if given) and what step k
-        evaluated there: the sensor readings and the tire truth.
+        Row k holds the state at the start of step k (``qpos``, ``qvel`` if given: as many leading
+        generalised velocities as ``qvel`` has columns) and what step k evaluated there: the sensor
+        readings and the tire truth.
         """
         m, d = self.model, self.data
         args = self._kernel_args()
         step1, step2, kernel = mujoco.mj_step1, mujoco.mj_step2, _step_kernel
         sensordata, truth = d.sensordata, self.tire_state
         record_state = qpos is not None and qvel is not None
+        position, velocity = d.qpos, d.qvel[: qvel.shape[1]] if qvel is not None else d.qvel  # views, read each step
         for k in range(n):
             if record_state:
-                qpos[k] = d.qpos
-                qvel[k] = d.qvel
+                qpos[k] = position
+                qvel[k] = velocity
             step1(m, d)
             kernel(*args)
             step2(m, d)
             sensors[k] = sensordata
             tires[k] = truth
 
-    def settle(self, duration_s: float = 3.0, velocity_tol: float | None = None, acceleration_tol: float | None = None) -> float:
+    def settle(self, duration_s: float = 3.0, velocity_tol: float | None = None, acceleration_tol: float | None = None,
+               damping_N_s_per_m: float = 0.0) -> float:
         """Stand still, brakes on, until the suspension comes to rest (static equilibrium); the time it took (s).
 
         Without tolerances for ``duration_s``. With them until :meth:`at_rest` (checked every
         ``SETTLE_CHECK_S``), at most ``duration_s``: a car that is not at rest by then stands as it
-        would after the fixed time.
+        would after the fixed time. ``damping_N_s_per_m`` adds viscous damping to the chassis's free
+        joint while it settles (N s/m on its translations; times ``SETTLE_GYRATION_M2`` in N m s/rad on its
+        rotations), integrated implicitly by MuJoCo: it changes the way to rest, not the rest state
+        (a force proportional to a velocity that is zero there), and shortens it.
         """
         self.set_controls(Controls(brake_torque_Nm=self.vehicle.brakes.max_torque_Nm))
+        free = slice(0, 6)
+        undamped = self.model.dof_damping[free].copy()
+        self.model.dof_damping[0:3] += damping_N_s_per_m
+        self.model.dof_damping[3:6] += damping_N_s_per_m * SETTLE_GYRATION_M2
+        try:
+            return self._settle_steps(duration_s, velocity_tol, acceleration_tol)
+        finally:
+            self.model.dof_damping[free] = undamped
+            self.set_controls(Controls())
+
+    def _settle_steps(self, duration_s: float, velocity_tol: float | None, acceleration_tol: float | None) -> float:
         total = int(round(duration_s / self.dt))
         if velocity_tol is None and acceleration_tol is None:
             self.step(total)
@@ -508,7 +536,6 @@ class Simulator:
                 done += n
                 if self.at_rest(velocity_tol, acceleration_tol):
                     break
-        self.set_controls(Controls())
         return done * self.dt
 
     def at_rest(self, velocity_tol: float | None, acceleration_tol: float | None) -> bool:

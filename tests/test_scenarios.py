@@ -363,3 +363,18 @@ def test_a_process_compiles_and_settles_each_vehicle_once_and_builds_each_road_o
     heavier = dataclasses.replace(compact, chassis=dataclasses.replace(compact.chassis, sprung_mass_kg=compact.chassis.sprung_mass_kg + 50.0))
     simulate(heavier, "highway", 0, duration_s=0.05)  # another content: compiled and settled anew
     assert runner.cache_info()["vehicles"]["misses"] == 2
+
+
+def test_an_open_loop_run_compiles_its_vehicle_once_for_its_calibration_drive_its_settle_and_its_drive():
+    """The fishhook's slowly increasing steer (:func:`scenarios.emergency.steering_angle_at_lateral_acceleration`),
+    the settle and the drive all copy one compiled model (:func:`suspension_sim.simulator.schema_model`)."""
+    from scenarios import runner
+    from scenarios.emergency import steering_angle_at_lateral_acceleration
+    from suspension_sim.simulator import schema_model
+
+    for cache in (schema_model, runner.compiled_vehicle, steering_angle_at_lateral_acceleration):
+        cache.cache_clear()
+    car = load_vehicle("compact")
+    raw = simulate(car, "fishhook", 0, duration_s=0.05)
+    assert runner.cache_info()["models"]["misses"] == 1 and runner.cache_info()["models"]["hits"] >= 1
+    assert raw.params["steering_wheel_angle_at_0p3g_rad"] > 0.0

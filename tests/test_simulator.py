@@ -209,6 +209,27 @@ def test_settle_to_tolerance_comes_to_rest_with_the_static_loads_of_the_fixed_se
     assert fz.sum() == pytest.approx(settled.total_mass_kg * GRAVITY_M_PER_S2, rel=0.01)
 
 
+@pytest.mark.parametrize("name", ["compact", "fs_car"])
+def test_damping_the_chassis_while_it_settles_reaches_the_same_rest_sooner(name):
+    """Damping on the chassis's free joint (the runner's SETTLE_DAMPING_N_S_PER_M) is a force on a velocity that is
+    zero at rest: the car comes to rest in less time than without it, with the loads of a long fixed settle
+    (within 0.05 %), and the model's damping is its own again afterwards."""
+    from scenarios.runner import SETTLE_ACCELERATION_TOL, SETTLE_DAMPING_N_S_PER_M, SETTLE_S, SETTLE_VELOCITY_TOL
+    from suspension_sim.vehicle import load_vehicle
+
+    vehicle = load_vehicle(name)
+    long = Simulator(vehicle, RoadSpec(iso_class=None))
+    long.settle(6.0)
+    plain = Simulator(vehicle, RoadSpec(iso_class=None))
+    t_plain = plain.settle(SETTLE_S, SETTLE_VELOCITY_TOL, SETTLE_ACCELERATION_TOL)
+    damped = Simulator(vehicle, RoadSpec(iso_class=None))
+    own = damped.model.dof_damping.copy()
+    t_damped = damped.settle(SETTLE_S, SETTLE_VELOCITY_TOL, SETTLE_ACCELERATION_TOL, SETTLE_DAMPING_N_S_PER_M)
+    assert t_damped < 0.8 * t_plain and damped.at_rest(SETTLE_VELOCITY_TOL, SETTLE_ACCELERATION_TOL)
+    np.testing.assert_array_equal(damped.model.dof_damping, own)
+    np.testing.assert_allclose(damped.tire_state[:, T_FZ], long.tire_state[:, T_FZ], rtol=5e-4)
+
+
 def test_scalar_clip_is_numpy_clip_bit_for_bit() -> None:
     """set_controls limits the driver's inputs with _clip: the same floats as np.clip, signed zeros and NaN included."""
     from suspension_sim.simulator import _clip
