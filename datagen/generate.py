@@ -197,14 +197,34 @@ def check_components(components: tuple[str, ...] | list[str] | None, variation: 
     return names
 
 
+def warm_worker(vehicle: Vehicle | None = None) -> None:
+    """A worker's start-up, before its first run: the modules a run imports and the numba kernels of the step and the
+    road (loaded from their disk cache), on a few steps of ``vehicle`` (default ``WARM_VEHICLE``: the kernels are the
+    same for every car) on a short rough road; nothing is written. The process pool's initializer and Ray's
+    ``worker_process_setup_hook``."""
+    from scenarios.runner import simulate  # noqa: F401  (the scenario registry, the driver and the runner)
+    from suspension_sim.road import RoadSpec
+    from suspension_sim.simulator import Simulator
+
+    car = vehicle if vehicle is not None else load_vehicle(WARM_VEHICLE)
+    sim = Simulator.from_schema(car, RoadSpec(iso_class="C", length_m=12.8, width_m=6.4, seed=0))
+    sim.reset(speed_m_per_s=10.0)
+    sim.step(WARM_STEPS)
+
+
+WARM_VEHICLE = "compact"
+WARM_STEPS = 3  # steps of warm_worker: the first loads the kernels
+
 RUN_CPU_KEY = "_run_cpu_s"  # on what timed_run_task returns; taken off before the entry goes into the manifest
 
 
 def timed_run_task(task: RunTask) -> dict[str, Any]:
     """:func:`run_task` and the CPU seconds this worker spent on it (``RUN_CPU_KEY``): what the executors run.
 
-    What a worker builds once (the compiled vehicle and its settle, roads, numba kernels, imports
-    made by the first run) counts in the runs that build it; the interpreter's start does not."""
+    What a worker builds once per vehicle or road (the compiled model and its settle, the road surface)
+    counts in the run that builds it. What it builds once per process counts in none: the interpreter's
+    start and :func:`warm_worker` (imports, numba kernels) before its first run (on Ray when this process
+    started it: :func:`ray_session`)."""
     c0 = time.process_time()
     entry = run_task(task)
     return {**entry, RUN_CPU_KEY: time.process_time() - c0}
@@ -445,21 +465,24 @@ def process_map(fn: Callable[[T], Any], tasks: list[T], workers: int, order: Cal
 
 
 def _run_process(tasks: list[RunTask], workers: int) -> Iterator[tuple[RunTask, dict[str, Any] | BaseException]]:
-    """The runs on a local process pool (:func:`process_map`); a failed run yields its exception."""
-    yield from process_map(timed_run_task, tasks, workers, order=lambda task: task.run_id)
+    """The runs on a local process pool (:func:`process_map`, each worker started by :func:`warm_worker`); a failed
+    run yields its exception."""
+    yield from process_map(timed_run_task, tasks, workers, order=lambda task: task.run_id, initializer=warm_worker)
 
 
 @contextmanager
 def ray_session(address: str | None, num_cpus: int | None) -> Iterator[Any]:
     """The ``ray`` module, joined to the cluster at ``address`` or to a local Ray (``num_cpus`` CPUs) it starts
-    unless one is running; a Ray this call started is shut down at the end. Errors are one-line :class:`GenerateError`."""
+    unless one is running (its workers single-threaded and started by :func:`warm_worker`); a Ray this call started
+    is shut down at the end. Errors are one-line :class:`GenerateError`."""
     try:
         import ray
     except ImportError:
         raise GenerateError("executor: 'ray' needs the ray extra: pip install 'wheel-load-lab[ray]'") from None
     own = not ray.is_initialized()
     if own:
-        kwargs: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False, "runtime_env": {"env_vars": THREAD_ENV}}
+        kwargs: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False,
+                                  "runtime_env": {"env_vars": THREAD_ENV, "worker_process_setup_hook": warm_worker}}
         if address is None and num_cpus is not None:
             kwargs["num_cpus"] = num_cpus
         try:

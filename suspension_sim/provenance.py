@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import platform
 import sys
 from collections.abc import Sequence
@@ -13,8 +14,14 @@ def versions(packages: Sequence[str], interpreter: bool = False) -> dict[str, st
     ('not installed' where absent); with ``interpreter`` also the Python version and the platform."""
     out = {"python": sys.version.split()[0], "platform": platform.platform()} if interpreter else {}
     for name in packages:
-        try:
-            out[name.replace("-", "_")] = metadata.version(name)
-        except metadata.PackageNotFoundError:
-            out[name.replace("-", "_")] = "not installed"
+        out[name.replace("-", "_")] = _installed_version(name)
     return out
+
+
+@functools.lru_cache(maxsize=None)
+def _installed_version(name: str) -> str:
+    """A distribution's installed version, read once per process (every run file asks: a read costs about 3 ms)."""
+    try:
+        return metadata.version(name)
+    except metadata.PackageNotFoundError:
+        return "not installed"

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import ast
 import os
 import signal
 import subprocess
@@ -72,3 +73,32 @@ def test_step_scaling_times_every_worker_in_one_window(monkeypatch: pytest.Monke
     assert all(rate > 0 for rate in [*r["alone_steps_per_cpu_s"], *r["together_steps_per_cpu_s"]])
     assert r["ratio"] == pytest.approx(sum(r["together_steps_per_cpu_s"]) / 2 / r["alone_steps_per_cpu_s"][0])
     assert r["speedup_ceiling"] == pytest.approx(2 * r["ratio"])
+
+
+WARM_SCRIPT = '''
+import sys
+
+
+def probe(_):
+    """What a worker holds when its first task starts: the runner imported, the step's kernel loaded."""
+    from suspension_sim.simulator import _step_kernel
+    return "scenarios.runner" in sys.modules, len(_step_kernel.signatures)
+
+
+if __name__ == "__main__":
+    from datagen.generate import process_map, warm_worker
+    init = warm_worker if sys.argv[1] == "warm" else None
+    print([r for _, r in process_map(probe, [0], 1, order=str, initializer=init)][0])
+'''
+
+
+@pytest.mark.parametrize("start", ["warm", "cold"])
+def test_a_warmed_worker_has_the_runner_and_the_kernels_before_its_first_run(tmp_path: Path, start: str) -> None:
+    """datagen.generate.warm_worker, the pool's initializer: a run's imports and numba kernels are loaded before the first
+    task (so no run's CPU holds them); a worker started without it has none of them."""
+    script = tmp_path / "warm.py"
+    script.write_text(WARM_SCRIPT)
+    out = subprocess.run([sys.executable, str(script), start], cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    imported, kernels = ast.literal_eval(out.stdout.strip().splitlines()[-1])
+    assert (imported, kernels >= 1) == ((True, True) if start == "warm" else (False, False))
