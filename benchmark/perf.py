@@ -124,20 +124,29 @@ def measure_generation(vehicles: tuple[str, ...], log: Callable[[str], None], du
     """Generation efficiency per run length (one worker) and the wall-clock scaling to ``workers`` processes and Ray workers.
 
     One seed of every ``emergency`` manoeuvre per vehicle; the full-step rates (per CPU second) are measured
-    here first. Scaling: simulated s per wall s on ``workers`` workers over one worker process, the same job of
+    here before and after each timing, and its efficiency divides by their mean (``efficiency``: over the CPU
+    inside the runs; ``efficiency_worker_cpu``: over all of the worker's CPU, its start-up included). Scaling: simulated s per wall s on ``workers`` workers over one worker process, the same job of
     ``SCALING_SEEDS`` seeds of the longest runs; Ray is started before its timing (its workers start within it, as
     the pool's processes do)."""
     from datagen.generate import generation_efficiency, measure_throughput, ray_session, step_rates, step_scaling
 
     selection = ",".join(vehicles)
     log(f"timing the full step of {selection}")
-    rates = step_rates(vehicles)
+    before = step_rates(vehicles)
+    first_rates = before
     runs: dict[str, Any] = {}
     for duration in durations_s:
         log(f"timing dataset generation ({PERF_SCENARIO}, {selection}, {duration:g} s runs, 1 worker)")
         tp = measure_throughput(PERF_SCENARIO, vehicles=selection, seeds=1, workers=1, duration_s=duration)
+        log(f"timing the full step of {selection} again")
+        after = step_rates(vehicles)
+        rates = {v: 0.5 * (before[v] + after[v]) for v in before}  # the host drifts within minutes: the rate around the timing
         efficiency = generation_efficiency(tp.result, rates)
-        runs[f"{duration:g}"] = {**tp.to_dict(), "duration_s": duration, "efficiency": None if math.isnan(efficiency) else efficiency}
+        whole = efficiency * tp.result.run_cpu_s / tp.worker_cpu_s if tp.worker_cpu_s > 0 else math.nan
+        runs[f"{duration:g}"] = {**tp.to_dict(), "duration_s": duration, "full_steps_per_cpu_s": rates,
+                                 "efficiency": None if math.isnan(efficiency) else efficiency,
+                                 "efficiency_worker_cpu": None if math.isnan(whole) else whole}
+        before = after
     longest = max(durations_s)
     job = {"vehicles": selection, "seeds": SCALING_SEEDS, "duration_s": longest}
     log(f"timing dataset generation on 1 worker ({SCALING_SEEDS} seeds, {longest:g} s runs)")
@@ -157,7 +166,11 @@ def measure_generation(vehicles: tuple[str, ...], log: Callable[[str], None], du
         scaling["ray"] = {**ray.to_dict(), "speedup": ray.sim_s_per_wall_s / one}
     except GenerateError as exc:  # no ray extra, or Ray cannot start here
         scaling["ray"] = {"error": str(exc)}
-    return {"group": PERF_SCENARIO, "vehicles": selection, "full_steps_per_cpu_s": rates, "runs": runs, "scaling": scaling}
+    return {"group": PERF_SCENARIO, "vehicles": selection, "full_steps_per_cpu_s": first_rates, "runs": runs, "scaling": scaling}
+
+
+def _efficiencies(run: dict[str, Any]) -> str:
+    return " / ".join("-" if run.get(k) is None else f"{run[k]:.2f}" for k in ("efficiency", "efficiency_worker_cpu"))
 
 
 def tables(result: dict[str, Any]) -> list[Table]:
@@ -177,10 +190,10 @@ def tables(result: dict[str, Any]) -> list[Table]:
                 f"{s['real_time_factor']:.1f}x", f"{s['full_steps_per_cpu_s']:,.0f}", f"{s['bare_steps_per_cpu_s']:,.0f}")
     g = result["generation"]
     gen = Table("runs of", "workers", "runs", "simulated (s)", "wall (s)", "sim-s per wall-s", "sim-s per run CPU-s",
-                "efficiency", "speedup", "load average",
-                title=f"Dataset generation ({g['group']}: {g['vehicles']}; efficiency: sim-s per run CPU-s over the full step's "
-                      "steps per CPU-s / 1000)")
-    rows = [(f"{d} s", r, "-" if r["efficiency"] is None else f"{r['efficiency']:.2f}", "") for d, r in g["runs"].items()]
+                "efficiency (runs / worker)", "speedup", "load average",
+                title=f"Dataset generation ({g['group']}: {g['vehicles']}; efficiency: sim-s per run CPU-s, or per worker CPU-s "
+                      "with its start-up, over the full step's steps per CPU-s / 1000)")
+    rows = [(f"{d} s", r, _efficiencies(r), "") for d, r in g["runs"].items()]
     sc = g["scaling"]
     rows.append((f"{sc['duration_s']:g} s, scaling job", sc["one_worker"], "", "1.00x"))
     rows += [(f"{sc['duration_s']:g} s, {kind}", sc[kind], "", f"{sc[kind]['speedup']:.2f}x") for kind in ("process", "ray")
