@@ -125,7 +125,8 @@ def measure_generation(vehicles: tuple[str, ...], log: Callable[[str], None], du
 
     One seed of every ``emergency`` manoeuvre per vehicle; the full-step rates (per CPU second) are measured
     here before and after each timing, and its efficiency divides by their mean (``efficiency``: over the CPU
-    inside the runs; ``efficiency_worker_cpu``: over all of the worker's CPU, its start-up included). Scaling: simulated s per wall s on ``workers`` workers over one worker process, the same job of
+    inside the runs; ``efficiency_worker_cpu``: over all of the worker's CPU, its start-up included).
+    Scaling: simulated s per wall s on ``workers`` workers over one worker process, the same job of
     ``SCALING_SEEDS`` seeds of the longest runs; Ray is started before its timing (its workers start within it, as
     the pool's processes do)."""
     from datagen.generate import generation_efficiency, measure_throughput, ray_session, step_rates, step_scaling

@@ -198,9 +198,9 @@ def check_components(components: tuple[str, ...] | list[str] | None, variation: 
 
 
 def warm_worker(vehicle: Vehicle | None = None) -> None:
-    """A worker's start-up, before its first run: the modules a run imports and the numba kernels of the step and the
-    road (loaded from their disk cache), on a few steps of ``vehicle`` (default ``WARM_VEHICLE``: the kernels are the
-    same for every car) on a short rough road; nothing is written. The process pool's initializer and Ray's
+    """A worker's start-up, before its first run: the modules a run imports and the step kernel with the road query it
+    calls (loaded from numba's disk cache), on a few steps of ``vehicle`` (default ``WARM_VEHICLE``: the kernel is
+    the same for every car) on a short rough road; nothing is written. The process pool's initializer and Ray's
     ``worker_process_setup_hook``."""
     from scenarios.runner import simulate  # noqa: F401  (the scenario registry, the driver and the runner)
     from suspension_sim.road import RoadSpec

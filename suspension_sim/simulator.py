@@ -513,14 +513,15 @@ class Simulator:
         (a force proportional to a velocity that is zero there), and shortens it.
         """
         self.set_controls(Controls(brake_torque_Nm=self.vehicle.brakes.max_torque_Nm))
-        free = slice(0, 6)
-        undamped = self.model.dof_damping[free].copy()
-        self.model.dof_damping[0:3] += damping_N_s_per_m
-        self.model.dof_damping[3:6] += damping_N_s_per_m * SETTLE_GYRATION_M2
+        m = self.model
+        first = m.jnt_dofadr[m.body_jntadr[self.chassis_id]]  # the free joint: 3 translations, then 3 rotations
+        free = slice(first, first + 6)
+        undamped = m.dof_damping[free].copy()
+        m.dof_damping[free] += np.repeat([damping_N_s_per_m, damping_N_s_per_m * SETTLE_GYRATION_M2], 3)
         try:
             return self._settle_steps(duration_s, velocity_tol, acceleration_tol)
         finally:
-            self.model.dof_damping[free] = undamped
+            m.dof_damping[free] = undamped
             self.set_controls(Controls())
 
     def _settle_steps(self, duration_s: float, velocity_tol: float | None, acceleration_tol: float | None) -> float:
