@@ -201,15 +201,19 @@ def warm_worker(vehicle: Vehicle | None = None) -> None:
     """A worker's start-up, before its first run: the modules a run imports and the step kernel with the road query it
     calls (loaded from numba's disk cache), on a few steps of ``vehicle`` (default ``WARM_VEHICLE``: the kernel is
     the same for every car) on a short rough road; nothing is written. The process pool's initializer and Ray's
-    ``worker_process_setup_hook``."""
-    from scenarios.runner import simulate  # noqa: F401  (the scenario registry, the driver and the runner)
-    from suspension_sim.road import RoadSpec
-    from suspension_sim.simulator import Simulator
+    ``worker_process_setup_hook``. Best effort: if it fails, the worker starts cold, and its first run
+    meets the same failure and reports it as that run's one-line error (a failed initializer would break the pool)."""
+    try:
+        from scenarios.runner import simulate  # noqa: F401  (the scenario registry, the driver and the runner)
+        from suspension_sim.road import RoadSpec
+        from suspension_sim.simulator import Simulator
 
-    car = vehicle if vehicle is not None else load_vehicle(WARM_VEHICLE)
-    sim = Simulator.from_schema(car, RoadSpec(iso_class="C", length_m=12.8, width_m=6.4, seed=0))
-    sim.reset(speed_m_per_s=10.0)
-    sim.step(WARM_STEPS)
+        car = vehicle if vehicle is not None else load_vehicle(WARM_VEHICLE)
+        sim = Simulator.from_schema(car, RoadSpec(iso_class="C", length_m=12.8, width_m=6.4, seed=0))
+        sim.reset(speed_m_per_s=10.0)
+        sim.step(WARM_STEPS)
+    except Exception:  # noqa: BLE001, S110  (the first run reports it)
+        return
 
 
 WARM_VEHICLE = "compact"

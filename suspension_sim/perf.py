@@ -62,7 +62,8 @@ def measure(vehicle: Vehicle, steps: int = 5000, repeats: int = 3, model: mujoco
 def steps_per_cpu_s_in_window(vehicle: Vehicle, start_epoch_s: float, seconds: float, chunk: int = 1000) -> tuple[float, float]:
     """Full steps (recorded, as :func:`measure`) per CPU second of this process, stepped from the wall-clock instant
     ``start_epoch_s`` (``time.time()``) for ``seconds``, and how late the window started (s): processes given one
-    window step at the same time (the 2-worker ceiling of ``bench perf``)."""
+    window step at the same time (the 2-worker ceiling of ``bench perf``). A process that comes later than the
+    window's end still steps one chunk: its rate is then its own, outside the common window, as its lateness says."""
     sim = Simulator(vehicle, RoadSpec(iso_class="C", length_m=256.0, width_m=12.8, seed=0))
     sim.reset(speed_m_per_s=20.0)
     sim.step(10)  # compile and warm up
@@ -72,7 +73,7 @@ def steps_per_cpu_s_in_window(vehicle: Vehicle, start_epoch_s: float, seconds: f
     if late < 0:
         time.sleep(-late)
     steps, c0 = 0, time.process_time()
-    while time.time() < start_epoch_s + seconds:
+    while steps == 0 or time.time() < start_epoch_s + seconds:
         if steps % 5000 == 0:  # 100 m at 20 m/s: back to the start before the road ends
             sim.reset(speed_m_per_s=20.0)
         sim.step_recording(chunk, sensors, tires)

@@ -102,3 +102,25 @@ def test_a_warmed_worker_has_the_runner_and_the_kernels_before_its_first_run(tmp
     assert out.returncode == 0, out.stderr
     imported, kernels = ast.literal_eval(out.stdout.strip().splitlines()[-1])
     assert (imported, kernels >= 1) == ((True, True) if start == "warm" else (False, False))
+
+
+def test_a_failing_warm_up_leaves_the_worker_to_its_first_run() -> None:
+    """warm_worker is best effort: a car it cannot build raises nothing (an initializer's exception would break the
+    whole pool; the first run meets the failure itself and reports it as its own one-line error)."""
+    from types import SimpleNamespace
+
+    from datagen.generate import warm_worker
+
+    assert warm_worker(SimpleNamespace(name="not a vehicle")) is None
+
+
+def test_a_process_late_for_its_window_still_steps_and_says_how_late() -> None:
+    """suspension_sim.perf.steps_per_cpu_s_in_window: a window that ended before the process was ready (a loaded
+    machine) still gives a rate, over one chunk of its own, and the lateness that tells it apart."""
+    import time as clock
+
+    from suspension_sim.perf import steps_per_cpu_s_in_window
+    from suspension_sim.vehicle import load_vehicle
+
+    rate, late = steps_per_cpu_s_in_window(load_vehicle("compact"), clock.time() - 10.0, 0.1, chunk=200)
+    assert rate > 0 and late >= 10.0
