@@ -198,12 +198,15 @@ def check_components(components: tuple[str, ...] | list[str] | None, variation: 
 
 
 def warm_worker(vehicle: Vehicle | None = None) -> None:
-    """A worker's start-up, before its first run: the modules a run imports and the step kernel with the road query it
-    calls (loaded from numba's disk cache), on a few steps of ``vehicle`` (default ``WARM_VEHICLE``: the kernel is
-    the same for every car) on a short rough road; nothing is written. The process pool's initializer and Ray's
-    ``worker_process_setup_hook``. Best effort: if it fails, the worker starts cold, and its first run
-    meets the same failure and reports it as that run's one-line error (a failed initializer would break the pool)."""
+    """A worker's start-up, before its first run: the modules a run imports (pandas too, which pyarrow imports on the
+    first table it builds) and the step kernel with the road query it calls (loaded from numba's disk cache), on a
+    few steps of ``vehicle`` (default ``WARM_VEHICLE``: the kernel is the same for every car) on a short rough road;
+    nothing is written. The process pool's initializer and Ray's ``worker_process_setup_hook``. Best effort: if it
+    fails, the worker starts cold, and its first run meets the same failure and reports it as that run's one-line
+    error (a failed initializer would break the pool)."""
     try:
+        import pandas  # noqa: F401  (pyarrow imports it lazily, in the first table a run builds: half a second)
+
         from scenarios.runner import simulate  # noqa: F401  (the scenario registry, the driver and the runner)
         from suspension_sim.road import RoadSpec
         from suspension_sim.simulator import Simulator

@@ -80,9 +80,9 @@ import sys
 
 
 def probe(_):
-    """What a worker holds when its first task starts: the runner imported, the step's kernel loaded."""
+    """What a worker holds when its first task starts: the runner and pandas imported, the step's kernel loaded."""
     from suspension_sim.simulator import _step_kernel
-    return "scenarios.runner" in sys.modules, len(_step_kernel.signatures)
+    return "scenarios.runner" in sys.modules and "pandas" in sys.modules, len(_step_kernel.signatures)
 
 
 if __name__ == "__main__":
@@ -94,7 +94,7 @@ if __name__ == "__main__":
 
 @pytest.mark.parametrize("start", ["warm", "cold"])
 def test_a_warmed_worker_has_the_runner_and_the_kernels_before_its_first_run(tmp_path: Path, start: str) -> None:
-    """datagen.generate.warm_worker, the pool's initializer: a run's imports and numba kernels are loaded before the first
+    """datagen.generate.warm_worker, the pool's initializer: a run's imports (pandas too) and numba kernels are loaded before the first
     task (so no run's CPU holds them); a worker started without it has none of them."""
     script = tmp_path / "warm.py"
     script.write_text(WARM_SCRIPT)
