@@ -2,7 +2,8 @@
 
 A run is a pure function of (vehicle, scenario, seed, variation, components) -> one Parquet file (:func:`run_task`):
 the worker simulates, samples the sensors, writes its own file atomically and returns its
-manifest entry. Executors only schedule runs; the driver process alone writes
+manifest entry. Executors only schedule runs (the runs of one road together, :func:`road_bundles`); the driver
+process alone writes
 ``<root>/_manifest.json``: every file with its run id, keys, rows, simulated seconds, SHA-256 and
 the SHA-256 of the configuration that made it (vehicle parameters, scenario definition, duration,
 sensor configuration, versions), plus the generation configurations; then the data card
@@ -235,6 +236,42 @@ def timed_run_task(task: RunTask) -> dict[str, Any]:
     c0 = time.process_time()
     entry = run_task(task)
     return {**entry, RUN_CPU_KEY: time.process_time() - c0}
+
+
+def timed_run_bundle(bundle: tuple[RunTask, ...]) -> list[dict[str, Any] | Exception]:
+    """:func:`timed_run_task` of each run of a bundle in turn, in one worker: a failed run's outcome is its exception
+    (the others go on), as an executor reports a failed task."""
+    outcomes: list[dict[str, Any] | Exception] = []
+    for task in bundle:
+        try:
+            outcomes.append(timed_run_task(task))
+        except Exception as exc:  # noqa: BLE001  (the run's outcome, reported by the caller)
+            outcomes.append(exc)
+    return outcomes
+
+
+def road_bundles(tasks: list[RunTask], workers: int) -> list[tuple[RunTask, ...]]:
+    """The runs in executor tasks: the runs of one road (scenario and seed: every vehicle drives the same one, except
+    where the course is fitted to the car) in one bundle, so that one worker builds the road and its cache serves
+    the others (a pool hands consecutive runs to different workers); the last ``workers`` bundles, the shortest
+    runs, one run each, so that the workers finish together. In the tasks' order (:func:`plan`)."""
+    groups: dict[tuple[str, int], list[RunTask]] = {}
+    for task in tasks:
+        groups.setdefault((task.scenario, task.seed), []).append(task)
+    bundles = [tuple(g) for g in groups.values()]
+    if workers <= 1:
+        return bundles
+    cut = max(0, len(bundles) - workers)
+    return bundles[:cut] + [(task,) for bundle in bundles[cut:] for task in bundle]
+
+
+def _unbundle(pairs: Iterator[tuple[tuple[RunTask, ...], Any]]) -> Iterator[tuple[RunTask, dict[str, Any] | BaseException]]:
+    """Each run of each finished bundle with its outcome; a bundle whose task failed as a whole fails every run of it."""
+    for bundle, outcomes in pairs:
+        if isinstance(outcomes, BaseException):
+            yield from ((task, outcomes) for task in bundle)
+        else:
+            yield from zip(bundle, outcomes)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -472,9 +509,11 @@ def process_map(fn: Callable[[T], Any], tasks: list[T], workers: int, order: Cal
 
 
 def _run_process(tasks: list[RunTask], workers: int) -> Iterator[tuple[RunTask, dict[str, Any] | BaseException]]:
-    """The runs on a local process pool (:func:`process_map`, each worker started by :func:`warm_worker`); a failed
-    run yields its exception."""
-    yield from process_map(timed_run_task, tasks, workers, order=lambda task: task.run_id, initializer=warm_worker)
+    """The runs on a local process pool (:func:`process_map`, each worker started by :func:`warm_worker`), in
+    :func:`road_bundles`; a failed run yields its exception."""
+    bundles = road_bundles(tasks, workers)
+    yield from _unbundle(process_map(timed_run_bundle, bundles, workers, order=lambda bundle: bundle[0].run_id,
+                                     initializer=warm_worker))
 
 
 @contextmanager
@@ -528,9 +567,9 @@ def ray_map(ray: Any, fn: Callable[[T], Any], tasks: list[T], limit: int | None 
 
 
 def _run_ray(tasks: list[RunTask], workers: int, address: str | None) -> Iterator[tuple[RunTask, dict[str, Any] | BaseException]]:
-    """The same run function as Ray tasks (one CPU each); starts a local Ray unless one is running."""
+    """The same run bundles (:func:`road_bundles`) as Ray tasks (one CPU each); starts a local Ray unless one is running."""
     with ray_session(address, workers) as ray:
-        yield from ray_map(ray, timed_run_task, tasks)
+        yield from _unbundle(ray_map(ray, timed_run_bundle, road_bundles(tasks, workers)))
 
 
 def default_workers() -> int:

@@ -259,3 +259,37 @@ def test_the_plan_puts_the_runs_of_one_road_together_longest_first():
     roads = [(t.scenario, t.seed) for t in tasks]
     assert all(roads.index(r) == i or roads[i - 1] == r for i, r in enumerate(roads))  # each road's runs contiguous
     assert len(tasks) == len(set(t.run_id for t in tasks)) == 5 * 2 * 3
+
+
+def test_the_runs_of_one_road_go_to_one_worker_but_the_last_ones_go_alone():
+    """road_bundles: the runs of a (scenario, seed) in one executor task, in the plan's order, each run once; the last
+    ``workers`` bundles (the shortest runs) are split into single runs, so the workers finish together; one worker
+    keeps every bundle whole, and with no more roads than workers every run goes alone."""
+    from datagen.generate import plan, road_bundles
+
+    tasks = plan("emergency", vehicles="compact,city_car", seeds=3, out="unused")
+    whole = road_bundles(tasks, 1)
+    assert [t for b in whole for t in b] == tasks
+    assert [len(b) for b in whole] == [2] * 15 and all(len({(t.scenario, t.seed) for t in b}) == 1 for b in whole)
+    two = road_bundles(tasks, 2)
+    assert [t for b in two for t in b] == tasks
+    assert [len(b) for b in two] == [2] * 13 + [1] * 4
+    assert road_bundles(tasks[:4], 2) == [(t,) for t in tasks[:4]]
+
+
+def test_a_failed_run_of_a_bundle_leaves_the_others_to_run(monkeypatch):
+    """timed_run_bundle: a run that raises gets its exception as its outcome and the next runs still run; a bundle
+    that failed as a whole (its worker died) fails each of its runs."""
+    import datagen.generate as gen
+
+    def run(task: str) -> dict[str, str]:
+        if task == "bad":
+            raise ValueError("diverged")
+        return {"run_id": task}
+
+    monkeypatch.setattr(gen, "timed_run_task", run)
+    outcomes = gen.timed_run_bundle(("a", "bad", "c"))
+    assert outcomes[0] == {"run_id": "a"} and isinstance(outcomes[1], ValueError) and outcomes[2] == {"run_id": "c"}
+    died = RuntimeError("worker died")
+    pairs = list(gen._unbundle(iter([(("a", "bad", "c"), outcomes), (("d", "e"), died)])))
+    assert [t for t, _ in pairs] == ["a", "bad", "c", "d", "e"] and [o for _, o in pairs[3:]] == [died, died]
