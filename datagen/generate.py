@@ -2,10 +2,9 @@
 
 A run is a pure function of (vehicle, scenario, seed, variation, components) -> one Parquet file (:func:`run_task`):
 the worker simulates, samples the sensors, writes its own file atomically and returns its
-manifest entry. Executors only schedule runs (the runs of one road together, :func:`road_bundles`); the driver
-process alone writes
-``<root>/_manifest.json``: every file with its run id, keys, rows, simulated seconds, SHA-256 and
-the SHA-256 of the configuration that made it (vehicle parameters, scenario definition, duration,
+manifest entry. Executors only schedule runs (the runs of one road together, :func:`road_bundles`); the
+driver process alone writes ``<root>/_manifest.json``: every file with its run id, keys, rows, simulated
+seconds, SHA-256 and the SHA-256 of the configuration that made it (vehicle parameters, scenario definition, duration,
 sensor configuration, versions), plus the generation configurations; then the data card
 ``<root>/_DATACARD.md`` (:mod:`datagen.card`). Both names start with ``_``, so hive readers skip
 them. A rerun skips every run whose file exists with the checksum and configuration the manifest
