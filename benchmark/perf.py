@@ -125,11 +125,12 @@ def measure_generation(vehicles: tuple[str, ...], log: Callable[[str], None], du
 
     One seed of every ``emergency`` manoeuvre per vehicle; the full-step rates (per CPU second) are measured
     here before and after each timing, and its efficiency divides by their mean (``efficiency``: over the CPU
-    inside the runs; ``efficiency_worker_cpu``: over all of the worker's CPU, its start-up included).
+    inside the runs, ``efficiency_range`` over each rate alone, :func:`datagen.generate.efficiency_between`;
+    ``efficiency_worker_cpu``: over all of the worker's CPU, its start-up included).
     Scaling: simulated s per wall s on ``workers`` workers over one worker process, the same job of
     ``SCALING_SEEDS`` seeds of the longest runs; Ray is started before its timing (its workers start within it, as
     the pool's processes do)."""
-    from datagen.generate import generation_efficiency, measure_throughput, ray_session, step_rates, step_scaling
+    from datagen.generate import efficiency_between, measure_throughput, ray_session, step_rates, step_scaling
 
     selection = ",".join(vehicles)
     log(f"timing the full step of {selection}")
@@ -141,11 +142,12 @@ def measure_generation(vehicles: tuple[str, ...], log: Callable[[str], None], du
         tp = measure_throughput(PERF_SCENARIO, vehicles=selection, seeds=1, workers=1, duration_s=duration)
         log(f"timing the full step of {selection} again")
         after = step_rates(vehicles)
-        rates = {v: 0.5 * (before[v] + after[v]) for v in before}  # the host drifts within minutes: the rate around the timing
-        efficiency = generation_efficiency(tp.result, rates)
+        eff = efficiency_between(tp.result, before, after)
+        efficiency = eff["efficiency"]
         whole = efficiency * tp.result.run_cpu_s / tp.worker_cpu_s if tp.worker_cpu_s > 0 else math.nan
-        runs[f"{duration:g}"] = {**tp.to_dict(), "duration_s": duration, "full_steps_per_cpu_s": rates,
+        runs[f"{duration:g}"] = {**tp.to_dict(), "duration_s": duration, "full_steps_per_cpu_s": eff["full_steps_per_cpu_s"],
                                  "efficiency": None if math.isnan(efficiency) else efficiency,
+                                 "efficiency_range": None if math.isnan(efficiency) else list(eff["efficiency_range"]),
                                  "efficiency_worker_cpu": None if math.isnan(whole) else whole}
         before = after
     longest = max(durations_s)
@@ -171,7 +173,13 @@ def measure_generation(vehicles: tuple[str, ...], log: Callable[[str], None], du
 
 
 def _efficiencies(run: dict[str, Any]) -> str:
-    return " / ".join("-" if run.get(k) is None else f"{run[k]:.2f}" for k in ("efficiency", "efficiency_worker_cpu"))
+    """"runs (low-high) / worker": the efficiency over the run CPU with its range over the rates before and after
+    alone, and over the worker CPU."""
+    if run.get("efficiency") is None:
+        return "-"
+    low, high = run.get("efficiency_range") or (run["efficiency"], run["efficiency"])
+    whole = "-" if run.get("efficiency_worker_cpu") is None else f"{run['efficiency_worker_cpu']:.2f}"
+    return f"{run['efficiency']:.2f} ({low:.2f}-{high:.2f}) / {whole}"
 
 
 def tables(result: dict[str, Any]) -> list[Table]:
@@ -191,9 +199,10 @@ def tables(result: dict[str, Any]) -> list[Table]:
                 f"{s['real_time_factor']:.1f}x", f"{s['full_steps_per_cpu_s']:,.0f}", f"{s['bare_steps_per_cpu_s']:,.0f}")
     g = result["generation"]
     gen = Table("runs of", "workers", "runs", "simulated (s)", "wall (s)", "sim-s per wall-s", "sim-s per run CPU-s",
-                "efficiency (runs / worker)", "speedup", "load average",
+                "efficiency: runs (range) / worker", "speedup", "load average",
                 title=f"Dataset generation ({g['group']}: {g['vehicles']}; efficiency: sim-s per run CPU-s, or per worker CPU-s "
-                      "with its start-up, over the full step's steps per CPU-s / 1000)")
+                      "with its start-up, over the full step's steps per CPU-s / 1000, measured before and after: their mean, "
+                      "and each alone for the range)")
     rows = [(f"{d} s", r, _efficiencies(r), "") for d, r in g["runs"].items()]
     sc = g["scaling"]
     rows.append((f"{sc['duration_s']:g} s, scaling job", sc["one_worker"], "", "1.00x"))

@@ -716,12 +716,12 @@ def measure_throughput(group: str = "emergency", vehicles: str = ALL, seeds: int
     return Throughput(result, workers, cpu if executor == "process" else math.nan, load)
 
 
-def step_rates(vehicles: list[str] | tuple[str, ...], steps: int = 3000, repeats: int = 3) -> dict[str, float]:
-    """Full-step rate (steps per CPU s of this process, :func:`suspension_sim.perf.measure`) of each vehicle (names
-    or files), keyed by vehicle name: per CPU second like the workers' run CPU, so a busy machine cancels out."""
+def step_rates(vehicles: list[str | Vehicle] | tuple[str | Vehicle, ...], steps: int = 3000, repeats: int = 3) -> dict[str, float]:
+    """Full-step rate (steps per CPU s of this process, :func:`suspension_sim.perf.measure`) of each vehicle (names,
+    files or loaded vehicles), keyed by vehicle name: per CPU second like the workers' run CPU, so a busy machine cancels out."""
     from suspension_sim.perf import measure
 
-    loaded = [load_vehicle(v) for v in vehicles]
+    loaded = [v if isinstance(v, Vehicle) else load_vehicle(v) for v in vehicles]
     return {v.name: measure(v, steps=steps, repeats=repeats).full_steps_per_cpu_s for v in loaded}
 
 
@@ -768,6 +768,15 @@ def generation_efficiency(result: GenerateResult, full_steps_per_s: dict[str, fl
         return math.nan
     stepping = sum(sim_s * RAW_RATE_HZ / full_steps_per_s[v] for v, sim_s in result.simulated_s_by_vehicle)
     return stepping / result.run_cpu_s
+
+
+def efficiency_between(result: GenerateResult, before: dict[str, float], after: dict[str, float]) -> dict[str, Any]:
+    """:func:`generation_efficiency` over the mean of the full-step rates (:func:`step_rates`) measured just before and
+    just after the generation, the host drifting by up to 20 % within minutes: ``efficiency``; ``efficiency_range``,
+    the efficiencies over the rates before and after alone (low, high); ``full_steps_per_cpu_s``, the means."""
+    rates = {v: 0.5 * (before[v] + after[v]) for v in before}
+    low, high = sorted(generation_efficiency(result, r) for r in (before, after))
+    return {"efficiency": generation_efficiency(result, rates), "efficiency_range": (low, high), "full_steps_per_cpu_s": rates}
 
 
 def _one_line(exc: BaseException) -> str:

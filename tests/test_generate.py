@@ -121,6 +121,23 @@ def test_cli_rerun_prints_the_summary_and_scenarios_lists_the_registry(first):
     assert json.loads(CliRunner().invoke(app, ["schema", "--json"]).stdout)[0]["name"] == "run_id"
 
 
+@pytest.mark.slow
+def test_cli_efficiency_times_the_step_before_and_after_and_gives_the_range(tmp_path):
+    """``generate --efficiency``: the efficiency over the mean of the full-step rates before and after, within the
+    range of the two alone, for the generated vehicle; nothing generated, nothing to divide (one line, no NaN)."""
+    args = ["generate", "--group", "emergency", "--scenario", SCENARIO, "--vehicles", "compact", "--seeds", "1", "--duration",
+            "0.5", "--workers", "1", "--efficiency"]
+    result = CliRunner().invoke(app, [*args, "--out", str(tmp_path / "ds"), "--json"])
+    assert result.exit_code == 0, result.output
+    out = json.loads(result.stdout)
+    low, high = out["efficiency_range"]
+    assert list(out["full_steps_per_cpu_s"]) == ["compact"] and 0.0 < low <= out["efficiency"] <= high < 1.0
+    rate = out["full_steps_per_cpu_s"]["compact"]
+    assert out["efficiency"] == pytest.approx(0.5 * 1000.0 / rate / out["run_cpu_s"])
+    again = CliRunner().invoke(app, [*args, "--out", str(tmp_path / "ds")])
+    assert again.exit_code == 0 and again.stdout.strip().splitlines()[-1] == "generation efficiency: no run generated (every run was up to date)"
+
+
 @pytest.mark.parametrize("args, message", [
     (["--group", "highway"], r"^error: group: unknown 'highway'; valid: normal, emergency, fs, all$"),
     (["--group", "emergency", "--scenario", "moose"], r"^error: scenario: unknown 'moose' in group 'emergency'; valid: "),
@@ -247,6 +264,17 @@ def test_generation_counts_the_workers_run_cpu_and_keeps_it_out_of_the_manifest(
     assert RUN_CPU_KEY not in text and all(RUN_CPU_KEY not in e for e in result.entries)
     rate = 20_000.0  # steps per CPU s: 0.5 simulated s are 500 steps, 0.025 CPU s of stepping alone
     assert generation_efficiency(result, {"compact": rate}) == pytest.approx(500 / rate / result.run_cpu_s)
+
+
+def test_the_efficiency_divides_by_the_mean_rate_and_its_range_by_each_rate_alone():
+    """efficiency_between: 10 simulated s in 2 run CPU s, the step at 10k then 20k steps per CPU s: 10,000 steps cost
+    1/1.5 s at the mean rate, so 1/3; over the rate after alone 1/4, before alone 1/2."""
+    from datagen.generate import GenerateResult, efficiency_between
+
+    result = GenerateResult(Path("unused"), (), 1, 0, 10.0, 5.0, 2.0, (("compact", 10.0),))
+    out = efficiency_between(result, {"compact": 10_000.0}, {"compact": 20_000.0})
+    assert out["efficiency"] == pytest.approx(1 / 3) and out["efficiency_range"] == pytest.approx((0.25, 0.5))
+    assert out["full_steps_per_cpu_s"] == {"compact": 15_000.0}
 
 
 def test_the_plan_puts_the_runs_of_one_road_together_longest_first():
