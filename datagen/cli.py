@@ -416,3 +416,122 @@ def _efficiency(result: GenerateResult, chosen: dict[str, Vehicle | str], before
     speed = efficiency_between(result, {v: before[v] for v in generated}, after)
     none = lambda x: None if math.isnan(x) else x  # noqa: E731  (JSON has no NaN)
     return {**speed, "efficiency": none(speed["efficiency"]), "efficiency_range": [none(x) for x in speed["efficiency_range"]]}
+
+
+@app.command()
+def record(scenario: str = typer.Option(..., "--scenario", help="Scenario name (see `suspension-sim scenarios`)."),
+           vehicle: str = typer.Option(..., "--vehicle", help=f"{VEHICLE_HELP}."),
+           seed: int = typer.Option(0, "--seed", help="Run seed."),
+           duration: float = typer.Option(None, "--duration", help="Override the run's duration (s)."),
+           variation: str = option("production", "--variation", names=VARIATION, help=VARIATION_HELP),
+           out: str = typer.Option(..., "--out", help="Rerun recording to write (.rrd).")) -> None:
+    """Simulate one run and write a Rerun recording: the car in 3D on its road, tire forces, loads, sensors."""
+    from pathlib import Path
+
+    from datagen.record import RecordingUnsupported, check_recording_support, record_run
+    from scenarios.runner import simulate
+    from suspension_sim.fileio import FileSafetyError, writable_dir
+    from suspension_sim.simulator import DivergedRunError
+    from suspension_sim.variation import instance_for_run
+
+    try:
+        check_recording_support()  # before the simulation: an unusable rerun-sdk fails in a second
+    except RecordingUnsupported as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(1) from None
+    (v,) = _vehicles(vehicle)
+    try:
+        writable_dir(Path(out).parent, "out")  # before the simulation
+        instance = instance_for_run(v, variation, scenario, seed)
+        run = simulate(instance.vehicle, scenario, seed, duration_s=duration)
+    except (ValueError, FileSafetyError, DivergedRunError) as exc:
+        fail(str(exc))
+        raise
+    typer.echo(f"wrote {record_run(out, run, vehicle=v, instance=instance)}")
+
+
+def _tire(ref: str) -> tuple:
+    from suspension_sim.tirfile import TireFileError, read_tire_report
+
+    try:
+        params, report = read_tire_report(ref)
+    except TireFileError as exc:
+        fail(str(exc))
+        raise
+    for line in report.lines():
+        typer.echo(f"note: {line}", err=True)
+    return params, report
+
+
+@tire_app.command("show")
+def tire_show(tire: str = typer.Argument(..., help="Tire name (suspension_sim/models/tires) or a .toml or .tir file."),
+              as_json: bool = typer.Option(False, "--json", help="One JSON object: coefficients and reference forces.")) -> None:
+    """The tire's coefficients and its forces at FNOMIN: Fx, Fy, Mz at a few slips, peaks and slip stiffnesses.
+
+    Signs are ours (ISO 8855): +alpha gives +Fy and an aligning (negative) Mz; the coefficients are
+    listed as in a .tir file, whose slip angle has the opposite sign (pky1 < 0)."""
+    import dataclasses
+
+    from suspension_sim.tire import reference_forces
+
+    params, report = _tire(tire)
+    coefficients = {k: v for k, v in dataclasses.asdict(params).items() if k != "name"}
+    ref = reference_forces(params)
+    if as_json:
+        typer.echo(json.dumps({"name": params.name, "source": report.source, "coefficients": coefficients,
+                               "reference": ref, "notes": report.lines()}, indent=2))
+        return
+    table = Table("coefficient", "value", "coefficient", "value", "coefficient", "value", title=f"{params.name} ({report.source})")
+    items = [(k, f"{v:.6g}") for k, v in coefficients.items()]
+    rows = -(-len(items) // 3)
+    for i in range(rows):
+        cells = [c for j in range(3) if i + j * rows < len(items) for c in items[i + j * rows]]
+        table.add_row(*cells, *[""] * (6 - len(cells)))
+    console.print(table)
+    forces = Table("at Fz = " + f"{ref['fz_N']:g} N", "value", title="reference forces (pure slip, no camber, mu 1)")
+    for k, v in ref["fx_N"].items():
+        forces.add_row(f"Fx at kappa {k}", f"{v:.1f} N")
+    for k, v in ref["fy_N"].items():
+        forces.add_row(f"Fy at alpha {k} deg", f"{v:.1f} N")
+    for k, v in ref["mz_Nm"].items():
+        forces.add_row(f"Mz at alpha {k} deg", f"{v:.2f} N m")
+    forces.add_row("Fx peak (driving / braking)", f"{ref['fx_peak_drive_N']:.1f} N at kappa {ref['kappa_at_fx_peak_drive']:.3f} / "
+                   f"{ref['fx_peak_brake_N']:.1f} N at kappa {ref['kappa_at_fx_peak_brake']:.3f}")
+    forces.add_row("Fy peak", f"{ref['fy_peak_N']:.1f} N at alpha {ref['alpha_at_fy_peak_deg']:.2f} deg")
+    forces.add_row("Mz peak", f"{ref['mz_peak_Nm']:.2f} N m at alpha {ref['alpha_at_mz_peak_deg']:.2f} deg")
+    forces.add_row("Kx = dFx/dkappa", f"{ref['kx_N_per_unit_slip']:.4g} N")
+    forces.add_row("Ky = dFy/dalpha", f"{ref['ky_N_per_rad']:.4g} N/rad")
+    forces.add_row("dMz/dalpha", f"{ref['mz_stiffness_Nm_per_rad']:.4g} N m/rad")
+    console.print(forces)
+
+
+@tire_app.command("convert")
+def tire_convert(source: str = typer.Argument(..., metavar="IN", help="Tire name, or a .toml or .tir file."),
+                 target: str = typer.Argument(..., metavar="OUT", help="File to write: .toml (ours) or .tir (MF 5.2, PAC2002).")) -> None:
+    """Convert a tire between our TOML and a TNO/ADAMS .tir property file (MF 5.2; MF 6.1 read where the 5.2 subset applies).
+
+    The MF coefficients are copied unchanged (both keep the .tir slip-angle sign); units, scaling factors,
+    relaxation lengths and rolling resistance are converted (suspension_sim.tirfile). Keys without an
+    equivalent are listed in one line."""
+    from pathlib import Path
+
+    from suspension_sim.fileio import FileSafetyError, atomic_write_text
+    from suspension_sim.tirfile import name_from_stem, tir_text, toml_text, with_name
+
+    out = Path(target)
+    if out.suffix.lower() not in (".toml", ".tir"):
+        fail(f"OUT: {out}: must end in .toml or .tir")
+    params, _ = _tire(source)
+    if out.suffix.lower() == ".tir":
+        text = tir_text(params)
+    else:
+        text = toml_text(with_name(params, name_from_stem(out.stem)), origin=f"the tire '{params.name}'")
+    try:
+        atomic_write_text(out, text)
+    except (OSError, FileSafetyError) as exc:
+        fail(f"OUT: {out}: cannot write: {getattr(exc, 'strerror', None) or exc}")
+    typer.echo(f"wrote {out}")
+
+
+if __name__ == "__main__":
+    app()
