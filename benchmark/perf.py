@@ -147,7 +147,7 @@ def measure_generation(vehicles: tuple[str, ...], log: Callable[[str], None], du
         whole = efficiency * tp.result.run_cpu_s / tp.worker_cpu_s if tp.worker_cpu_s > 0 else math.nan
         runs[f"{duration:g}"] = {**tp.to_dict(), "duration_s": duration, "full_steps_per_cpu_s": eff["full_steps_per_cpu_s"],
                                  "efficiency": None if math.isnan(efficiency) else efficiency,
-                                 "efficiency_range": None if math.isnan(efficiency) else list(eff["efficiency_range"]),
+                                 "efficiency_range": None if math.isnan(efficiency) else eff["efficiency_range"],
                                  "efficiency_worker_cpu": None if math.isnan(whole) else whole}
         before = after
     longest = max(durations_s)

@@ -773,10 +773,10 @@ def generation_efficiency(result: GenerateResult, full_steps_per_s: dict[str, fl
 def efficiency_between(result: GenerateResult, before: dict[str, float], after: dict[str, float]) -> dict[str, Any]:
     """:func:`generation_efficiency` over the mean of the full-step rates (:func:`step_rates`) measured just before and
     just after the generation, the host drifting by up to 20 % within minutes: ``efficiency``; ``efficiency_range``,
-    the efficiencies over the rates before and after alone (low, high); ``full_steps_per_cpu_s``, the means."""
+    the efficiencies over the rates before and after alone, [low, high]; ``full_steps_per_cpu_s``, the means."""
     rates = {v: 0.5 * (before[v] + after[v]) for v in before}
-    low, high = sorted(generation_efficiency(result, r) for r in (before, after))
-    return {"efficiency": generation_efficiency(result, rates), "efficiency_range": (low, high), "full_steps_per_cpu_s": rates}
+    ends = sorted(generation_efficiency(result, r) for r in (before, after))
+    return {"efficiency": generation_efficiency(result, rates), "efficiency_range": ends, "full_steps_per_cpu_s": rates}
 
 
 def _one_line(exc: BaseException) -> str:
